@@ -78,8 +78,8 @@ def run_bench(material: Material | None = None, phi: float = 0.267, side_R: floa
     t_neigh = min(t_build_list * builds, wall - t_forces)
     n_bodies = state.n
     arrays = [getattr(s, f) for f in ("x", "v", "omega", "radius", "mass", "inertia", "ids", "types", "image")]
-    arrays += [sim.F, sim.T, sim.D, sim.inv_m, sim.inv_I, nl.index, nl.count, nl.x_ref, nl.cross_i,
-               nl.cross_j, nl.cross_res, nl.small]
+    arrays += [sim.F, sim.T, sim.D, sim.inv_m, sim.inv_I, nl.index, nl.count, nl.x_ref, nl.small]
+    arrays += list(nl.kernel_lists())
     bytes_total = sum(a.nbytes for a in arrays) + (nl.x_large_build.nbytes if nl.x_large_build is not None else 0)
     return {
         "n_grains": int(np.sum(state.types == 1)),

@@ -23,6 +23,9 @@ from numba import njit
 P_M, P_G, P_GAMMA, P_XI, P_A, P_ETA_S, P_ETA_R, P_ETA_T = range(8)
 #: number of dissipation channels: normal damping, sliding, rolling, twisting
 N_CHANNELS = 4
+#: outputs of :func:`pair_interaction` that the integrator adds to the bodies
+#: (all but the four powers): force, two torques, 18 dissipative parts
+N_PAIR_RESULTS = 27
 
 
 @njit(cache=True, inline="always")
@@ -152,20 +155,20 @@ def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
     """
     d2 = dx * dx + dy * dy + dz * dz
     rsum = ri + rj
-    if d2 >= rsum * rsum:
-        return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    # Branch-free, so that a loop over pairs vectorises: a pair that does not
+    # touch gets delta = 0 (so a = 0, no Hertz force, no sliding or twisting
+    # threshold) and no adhesion (so no rolling threshold): every output is 0.
+    touch = d2 < rsum * rsum
     d = math.sqrt(d2)
     inv_d = 1.0 / d
     nx = dx * inv_d
     ny = dy * inv_d
     nz = dz * inv_d
-    delta = rsum - d
+    delta = rsum - d if touch else 0.0
     rred = ri * rj / rsum
     M = p[P_M]
     G = p[P_G]
-    f_adh = adhesion_force(rred, p[P_GAMMA])
+    f_adh = adhesion_force(rred, p[P_GAMMA]) if touch else 0.0
 
     # relative translational velocity and overlap rate
     gx = vix - vjx
@@ -176,15 +179,6 @@ def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
     a = math.sqrt(delta * rred)
     fn, f_el, f_diss = normal_force_a(delta, delta_dot, a, M, p[P_A], f_adh)
     p_normal = f_diss * delta_dot
-    fx = fn * nx
-    fy = fn * ny
-    fz = fn * nz
-    tix = 0.0
-    tiy = 0.0
-    tiz = 0.0
-    tjx = 0.0
-    tjy = 0.0
-    tjz = 0.0
 
     # ---- sliding: velocity of the two surfaces at the contact point (SPEC §2.2)
     # x_c lies on the line of centres at a_i from i (a_j = d - a_i from j); the
@@ -211,35 +205,19 @@ def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
     vty = vcy - vcn * ny
     vtz = vcz - vcn * nz
     vt = math.sqrt(vtx * vtx + vty * vty + vtz * vtz)
-    p_slide = 0.0
-    ftx = 0.0
-    fty = 0.0
-    ftz = 0.0
-    sjx = 0.0
-    sjy = 0.0
-    sjz = 0.0
-    if vt > 0.0:
-        fac = regularised_factor(sliding_threshold(a, G), p[P_ETA_S], vt)
-        mag = fac * vt
-        s = -fac
-        ftx = s * vtx
-        fty = s * vty
-        ftz = s * vtz
-        fx += ftx
-        fy += fty
-        fz += ftz
-        # x_c - x_i = -ai n ; x_c - x_j = aj n
-        tix += -ai * (ny * ftz - nz * fty)
-        tiy += -ai * (nz * ftx - nx * ftz)
-        tiz += -ai * (nx * fty - ny * ftx)
-        sjx = -aj * (ny * ftz - nz * fty)
-        sjy = -aj * (nz * ftx - nx * ftz)
-        sjz = -aj * (nx * fty - ny * ftx)
-        tjx += sjx
-        tjy += sjy
-        tjz += sjz
-        # power: -F_t . v_c = mag |v_t| (F_t is tangential)
-        p_slide = mag * vt
+    # F_t = -fac v_t (zero for v_t = 0, and for a = 0)
+    fac = regularised_factor(sliding_threshold(a, G), p[P_ETA_S], vt)
+    ftx = -fac * vtx
+    fty = -fac * vty
+    ftz = -fac * vtz
+    p_slide = fac * vt * vt  # -F_t . v_c (F_t is tangential)
+    # x_c - x_i = -ai n ; x_c - x_j = aj n
+    six = -ai * (ny * ftz - nz * fty)
+    siy = -ai * (nz * ftx - nx * ftz)
+    siz = -ai * (nx * fty - ny * ftx)
+    sjx = -aj * (ny * ftz - nz * fty)
+    sjy = -aj * (nz * ftx - nx * ftz)
+    sjz = -aj * (nx * fty - ny * ftx)
 
     # ---- rolling and twisting: relative rotation (SPEC §2.3, §2.4)
     ox = wix - wjx
@@ -250,49 +228,25 @@ def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
     ory = oy - on * ny
     orz = oz - on * nz
     wr = math.sqrt(orx * orx + ory * ory + orz * orz)
-    # sliding torque on i so far
-    six = tix
-    siy = tiy
-    siz = tiz
-    p_roll = 0.0
-    rx = 0.0
-    ry = 0.0
-    rz = 0.0
-    if wr > 0.0:
-        fac = regularised_factor(rolling_threshold(f_adh, p[P_XI]), p[P_ETA_R], wr)
-        mag = fac * wr
-        s = -fac
-        rx = s * orx
-        ry = s * ory
-        rz = s * orz
-        tix += s * orx
-        tiy += s * ory
-        tiz += s * orz
-        tjx -= s * orx
-        tjy -= s * ory
-        tjz -= s * orz
-        p_roll = mag * wr
+    fac = regularised_factor(rolling_threshold(f_adh, p[P_XI]), p[P_ETA_R], wr)
+    rx = -fac * orx
+    ry = -fac * ory
+    rz = -fac * orz
+    p_roll = fac * wr * wr
     wt = abs(on)
-    p_twist = 0.0
-    qx = 0.0
-    qy = 0.0
-    qz = 0.0
-    if wt > 0.0:
-        fac = regularised_factor(twisting_threshold(a, G), p[P_ETA_T], wt)
-        mag = fac * wt
-        s = -fac * on
-        qx = s * nx
-        qy = s * ny
-        qz = s * nz
-        tix += s * nx
-        tiy += s * ny
-        tiz += s * nz
-        tjx -= s * nx
-        tjy -= s * ny
-        tjz -= s * nz
-        p_twist = mag * wt
-    return (fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz, p_normal, p_slide, p_roll, p_twist,
-            f_diss * nx, f_diss * ny, f_diss * nz, ftx, fty, ftz, six, siy, siz, sjx, sjy, sjz,
+    fac = regularised_factor(twisting_threshold(a, G), p[P_ETA_T], wt)
+    qx = -fac * on * nx
+    qy = -fac * on * ny
+    qz = -fac * on * nz
+    p_twist = fac * wt * wt
+    fdx = f_diss * nx
+    fdy = f_diss * ny
+    fdz = f_diss * nz
+    return (fn * nx + ftx, fn * ny + fty, fn * nz + ftz,
+            six + rx + qx, siy + ry + qy, siz + rz + qz,
+            sjx - rx - qx, sjy - ry - qy, sjz - rz - qz,
+            p_normal, p_slide, p_roll, p_twist,
+            fdx, fdy, fdz, ftx, fty, ftz, six, siy, siz, sjx, sjy, sjz,
             rx, ry, rz, qx, qy, qz)
 
 

@@ -31,7 +31,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .contact import N_CHANNELS, pair_interaction, pair_potential  # noqa: F401
+from .contact import N_CHANNELS, N_PAIR_RESULTS, pair_interaction, pair_potential
 from .material import Material, ParameterError
 from .neighbors import NeighborList, minimum_image
 from .state import ARRAY_FIELDS, State
@@ -69,161 +69,191 @@ def _touching(x, radius, i, j, lx, ly):
     return dx * dx + dy * dy + dz * dz < rs * rs
 
 
-@njit(cache=True, inline="always")
-def _add_pair(F, T, D, i, j, r):
-    """Add a pair's result r (see :func:`granmech.contact.pair_interaction`) to bodies i, j.
-
-    D (N, 15) collects the dissipative generalised forces per channel: normal
-    damping force [0:3], sliding force [3:6], sliding torque [6:9], rolling
-    torque [9:12], twisting torque [12:15]."""
-    for k in range(3):
-        F[i, k] += r[k]
-        F[j, k] -= r[k]
-        T[i, k] += r[3 + k]
-        T[j, k] += r[6 + k]
-        D[i, k] += r[13 + k]
-        D[j, k] -= r[13 + k]
-        D[i, 3 + k] += r[16 + k]
-        D[j, 3 + k] -= r[16 + k]
-        D[i, 6 + k] += r[19 + k]
-        D[j, 6 + k] += r[22 + k]
-        D[i, 9 + k] += r[25 + k]
-        D[j, 9 + k] -= r[25 + k]
-        D[i, 12 + k] += r[28 + k]
-        D[j, 12 + k] -= r[28 + k]
+#: pairs per block of the vectorised force loop (a literal size: the compiler
+#: then proves that the rows of the block buffer do not overlap)
+BLK = 64
+#: rows of the block buffer: inputs (separation 3, velocities 6, spins 6,
+#: radii 2) and the pair's results used by the integrator (NRES, see _add_pair)
+NIN = 17
+NRES = N_PAIR_RESULTS
+NROW = NIN + NRES
 
 
 @njit(cache=True, inline="always")
-def _add_partner(F, T, D, j, r):
-    """The partner j's share of a pair result r (see :func:`_add_pair`)."""
-    for k in range(3):
-        F[j, k] -= r[k]
-        T[j, k] += r[6 + k]
-        D[j, k] -= r[13 + k]
-        D[j, 3 + k] -= r[16 + k]
-        D[j, 6 + k] += r[22 + k]
-        D[j, 9 + k] -= r[25 + k]
-        D[j, 12 + k] -= r[28 + k]
+def _gather(buf, k, x, v, w, radius, i, j, lx, ly):
+    """Inputs of pair (i, j) into column k of the block buffer."""
+    buf[0 * BLK + k] = minimum_image(x[i, 0] - x[j, 0], lx)
+    buf[1 * BLK + k] = minimum_image(x[i, 1] - x[j, 1], ly)
+    buf[2 * BLK + k] = x[i, 2] - x[j, 2]
+    for m in range(3):
+        buf[(3 + m) * BLK + k] = v[i, m]
+        buf[(6 + m) * BLK + k] = v[j, m]
+        buf[(9 + m) * BLK + k] = w[i, m]
+        buf[(12 + m) * BLK + k] = w[j, m]
+    buf[15 * BLK + k] = radius[i]
+    buf[16 * BLK + k] = radius[j]
 
 
-@njit(cache=True, parallel=True)
-def compute_forces(x, v, w, radius, index, count, cap, cross_i, cross_j, n_cross, cross_res,
-                   lx, ly, p, F, T, D, nchunks):
+@njit(cache=True, inline="always")
+def _pair_block(buf, p):
+    """The pair law on the BLK columns of the block buffer (a vectorised loop).
+
+    :func:`granmech.contact.pair_interaction` is branch-free, so the compiler
+    evaluates BLK pairs in SIMD lanes; columns beyond the filled ones hold
+    stale inputs whose results are never used."""
+    for k in range(BLK):
+        r = pair_interaction(buf[0 * BLK + k], buf[1 * BLK + k], buf[2 * BLK + k],
+                             buf[3 * BLK + k], buf[4 * BLK + k], buf[5 * BLK + k],
+                             buf[6 * BLK + k], buf[7 * BLK + k], buf[8 * BLK + k],
+                             buf[9 * BLK + k], buf[10 * BLK + k], buf[11 * BLK + k],
+                             buf[12 * BLK + k], buf[13 * BLK + k], buf[14 * BLK + k],
+                             buf[15 * BLK + k], buf[16 * BLK + k], p)
+        # one store per result, indices literal (a loop over a tuple would not vectorise)
+        buf[(NIN + 0) * BLK + k] = r[0]
+        buf[(NIN + 1) * BLK + k] = r[1]
+        buf[(NIN + 2) * BLK + k] = r[2]
+        buf[(NIN + 3) * BLK + k] = r[3]
+        buf[(NIN + 4) * BLK + k] = r[4]
+        buf[(NIN + 5) * BLK + k] = r[5]
+        buf[(NIN + 6) * BLK + k] = r[6]
+        buf[(NIN + 7) * BLK + k] = r[7]
+        buf[(NIN + 8) * BLK + k] = r[8]
+        buf[(NIN + 9) * BLK + k] = r[13]
+        buf[(NIN + 10) * BLK + k] = r[14]
+        buf[(NIN + 11) * BLK + k] = r[15]
+        buf[(NIN + 12) * BLK + k] = r[16]
+        buf[(NIN + 13) * BLK + k] = r[17]
+        buf[(NIN + 14) * BLK + k] = r[18]
+        buf[(NIN + 15) * BLK + k] = r[19]
+        buf[(NIN + 16) * BLK + k] = r[20]
+        buf[(NIN + 17) * BLK + k] = r[21]
+        buf[(NIN + 18) * BLK + k] = r[22]
+        buf[(NIN + 19) * BLK + k] = r[23]
+        buf[(NIN + 20) * BLK + k] = r[24]
+        buf[(NIN + 21) * BLK + k] = r[25]
+        buf[(NIN + 22) * BLK + k] = r[26]
+        buf[(NIN + 23) * BLK + k] = r[27]
+        buf[(NIN + 24) * BLK + k] = r[28]
+        buf[(NIN + 25) * BLK + k] = r[29]
+        buf[(NIN + 26) * BLK + k] = r[30]
+
+
+@njit(cache=True, inline="always")
+def _add_i(F, T, D, i, r, k, stride):
+    """Add body i's share of a pair's results r[m * stride + k], m < NRES.
+
+    The results (from :func:`granmech.contact.pair_interaction`) are: force on i
+    [0:3], torques on i [3:6] and on j [6:9], then the dissipative parts --
+    normal damping force on i [9:12], sliding force on i [12:15], sliding
+    torques on i [15:18] and on j [18:21], rolling torque on i [21:24],
+    twisting torque on i [24:27] (on j the negatives).  D (N, 15) collects
+    them per body: normal damping force [0:3], sliding force [3:6], sliding
+    torque [6:9], rolling torque [9:12], twisting torque [12:15]."""
+    for m in range(3):
+        F[i, m] += r[m * stride + k]
+        T[i, m] += r[(3 + m) * stride + k]
+        D[i, m] += r[(9 + m) * stride + k]
+        D[i, 3 + m] += r[(12 + m) * stride + k]
+        D[i, 6 + m] += r[(15 + m) * stride + k]
+        D[i, 9 + m] += r[(21 + m) * stride + k]
+        D[i, 12 + m] += r[(24 + m) * stride + k]
+
+
+@njit(cache=True, inline="always")
+def _add_j(F, T, D, j, r, k, stride):
+    """Add the partner j's share of a pair's results (see :func:`_add_i`)."""
+    for m in range(3):
+        F[j, m] -= r[m * stride + k]
+        T[j, m] += r[(6 + m) * stride + k]
+        D[j, m] -= r[(9 + m) * stride + k]
+        D[j, 3 + m] -= r[(12 + m) * stride + k]
+        D[j, 6 + m] += r[(18 + m) * stride + k]
+        D[j, 9 + m] -= r[(21 + m) * stride + k]
+        D[j, 12 + m] -= r[(24 + m) * stride + k]
+
+
+@njit(cache=True, inline="always")
+def _pairs_in_blocks(x, v, w, radius, pi, pj, k0, k1, lx, ly, p, F, T, D, buf):
+    """Add the pairs (pi[k], pj[k]), k0 <= k < k1, to both bodies, BLK at a
+    time: gathered into the block buffer, evaluated in SIMD lanes, added in order."""
+    res = buf[NIN * BLK:]
+    for b0 in range(k0, k1, BLK):
+        b1 = min(b0 + BLK, k1)
+        for k in range(b0, b1):
+            _gather(buf, k - b0, x, v, w, radius, pi[k], pj[k], lx, ly)
+        _pair_block(buf, p)
+        for k in range(b0, b1):
+            _add_i(F, T, D, pi[k], res, k - b0, BLK)
+            _add_j(F, T, D, pj[k], res, k - b0, BLK)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D):
     """Forces F, torques T [N, N m] and dissipative parts D of all small-small pairs.
 
-    Phase 1 (threaded over the ``nchunks`` body ranges of
-    :class:`granmech.neighbors.NeighborList`): each range zeroes and sums the
-    pairs inside it, writing only its own bodies.  Phase 2 (threaded): the
-    cross-range pairs are evaluated into ``cross_res``.  Phase 3 (serial, fixed
-    order): they are added.
+    ``lists`` is :meth:`granmech.neighbors.NeighborList.kernel_lists`.  Every
+    listed pair is evaluated (the pair law is branch-free and gives zero for
+    pairs that do not touch), BLK at a time in SIMD lanes.
+
+    Phase 1 (threaded over the body ranges): each range zeroes its bodies and
+    adds the pairs inside it.  Phase 2 (threaded): the cross-range pairs are
+    evaluated into ``cross_res``.  Phase 3 (threaded over the ranges): each
+    range adds the cross pairs' shares of its own bodies, in list order.  Every
+    body's sum is thus taken in a fixed order: the result is bit-identical
+    whatever the number of threads.
     """
+    own_i, own_j, own_start, cross_i, cross_j, cross_i_start, cross_by_j, cross_j_start, cross_res = lists
     n = x.shape[0]
+    nchunks = own_start.shape[0] - 1
+    n_cross = cross_i_start[nchunks]
     for c in prange(nchunks):
         lo = c * n // nchunks
         hi = (c + 1) * n // nchunks
         for i in range(lo, hi):
-            for k in range(3):
-                F[i, k] = 0.0
-                T[i, k] = 0.0
-            for k in range(15):
-                D[i, k] = 0.0
-        for i in range(lo, hi):
-            # body i's sums in registers; the partner's in memory
-            f0 = F[i, 0]
-            f1 = F[i, 1]
-            f2 = F[i, 2]
-            t0 = T[i, 0]
-            t1 = T[i, 1]
-            t2 = T[i, 2]
-            d0 = D[i, 0]
-            d1 = D[i, 1]
-            d2 = D[i, 2]
-            d3 = D[i, 3]
-            d4 = D[i, 4]
-            d5 = D[i, 5]
-            d6 = D[i, 6]
-            d7 = D[i, 7]
-            d8 = D[i, 8]
-            d9 = D[i, 9]
-            d10 = D[i, 10]
-            d11 = D[i, 11]
-            d12 = D[i, 12]
-            d13 = D[i, 13]
-            d14 = D[i, 14]
-            for q in range(i * cap, i * cap + count[i]):
-                j = index[q]
-                if not _touching(x, radius, i, j, lx, ly):
-                    continue
-                r = _pair(x, v, w, radius, i, j, lx, ly, p)
-                f0 += r[0]
-                f1 += r[1]
-                f2 += r[2]
-                t0 += r[3]
-                t1 += r[4]
-                t2 += r[5]
-                d0 += r[13]
-                d1 += r[14]
-                d2 += r[15]
-                d3 += r[16]
-                d4 += r[17]
-                d5 += r[18]
-                d6 += r[19]
-                d7 += r[20]
-                d8 += r[21]
-                d9 += r[25]
-                d10 += r[26]
-                d11 += r[27]
-                d12 += r[28]
-                d13 += r[29]
-                d14 += r[30]
-                _add_partner(F, T, D, j, r)
-            F[i, 0] = f0
-            F[i, 1] = f1
-            F[i, 2] = f2
-            T[i, 0] = t0
-            T[i, 1] = t1
-            T[i, 2] = t2
-            D[i, 0] = d0
-            D[i, 1] = d1
-            D[i, 2] = d2
-            D[i, 3] = d3
-            D[i, 4] = d4
-            D[i, 5] = d5
-            D[i, 6] = d6
-            D[i, 7] = d7
-            D[i, 8] = d8
-            D[i, 9] = d9
-            D[i, 10] = d10
-            D[i, 11] = d11
-            D[i, 12] = d12
-            D[i, 13] = d13
-            D[i, 14] = d14
-    for c in prange(nchunks):
-        k0 = c * n_cross // nchunks
-        k1 = (c + 1) * n_cross // nchunks
+            for m in range(3):
+                F[i, m] = 0.0
+                T[i, m] = 0.0
+            for m in range(15):
+                D[i, m] = 0.0
+        buf = np.zeros(NROW * BLK)
+        _pairs_in_blocks(x, v, w, radius, own_i, own_j, own_start[c], own_start[c + 1],
+                         lx, ly, p, F, T, D, buf)
+    nblocks = (n_cross + BLK - 1) // BLK
+    for c in prange(nblocks):
+        buf = np.zeros(NROW * BLK)
+        k0 = c * BLK
+        k1 = min(k0 + BLK, n_cross)
         for k in range(k0, k1):
-            i = cross_i[k]
-            j = cross_j[k]
-            if not _touching(x, radius, i, j, lx, ly):
-                cross_res[k, 0] = math.nan
-                continue
-            r = _pair(x, v, w, radius, i, j, lx, ly, p)
-            for m in range(31):
-                cross_res[k, m] = r[m]
-    for k in range(n_cross):
-        if not math.isnan(cross_res[k, 0]):
-            _add_pair(F, T, D, cross_i[k], cross_j[k], cross_res[k])
+            _gather(buf, k - k0, x, v, w, radius, cross_i[k], cross_j[k], lx, ly)
+        _pair_block(buf, p)
+        for m in range(NRES):
+            for k in range(k0, k1):
+                cross_res[m, k] = buf[(NIN + m) * BLK + k - k0]
+    res = cross_res.ravel()
+    stride = cross_res.shape[1]
+    for c in prange(nchunks):
+        for k in range(cross_i_start[c], cross_i_start[c + 1]):
+            _add_i(F, T, D, cross_i[k], res, k, stride)
+        for q in range(cross_j_start[c], cross_j_start[c + 1]):
+            k = cross_by_j[q]
+            _add_j(F, T, D, cross_j[k], res, k, stride)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def add_large_forces(x, v, w, radius, large_ids, large_start, large_index, lx, ly, p, F, T, D):
     """Add the pairs of the large bodies (serial, fixed order)."""
+    buf = np.zeros(NROW * BLK)
+    res = buf[NIN * BLK:]
     for b in range(large_ids.shape[0]):
         i = large_ids[b]
-        for q in range(large_start[b], large_start[b + 1]):
-            j = large_index[q]
-            if _touching(x, radius, i, j, lx, ly):
-                _add_pair(F, T, D, i, j, _pair(x, v, w, radius, i, j, lx, ly, p))
+        for b0 in range(large_start[b], large_start[b + 1], BLK):
+            b1 = min(b0 + BLK, large_start[b + 1])
+            for q in range(b0, b1):
+                _gather(buf, q - b0, x, v, w, radius, i, large_index[q], lx, ly)
+            _pair_block(buf, p)
+            for q in range(b0, b1):
+                _add_i(F, T, D, i, res, q - b0, BLK)
+                _add_j(F, T, D, large_index[q], res, q - b0, BLK)
 
 
 @njit(cache=True, inline="always")
@@ -244,7 +274,7 @@ def _wrap_axis(x, image, i, k, L):
             image[i, k] += 1
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def _kick_drift(x, v, w, F, T, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, dmax):
     """First half kick and drift; largest squared displacement of small bodies per chunk."""
     n = x.shape[0]
@@ -287,7 +317,7 @@ def _body_powers(D, i, v0, v1, v2, w0, w1, w2):
     return pn, ps, pr, pt
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def _kick(v, w, F, T, D, inv_m, inv_I, dt, gz, bad, acc):
     """Second half kick; the power of every dissipation channel at the new velocities.
 
@@ -329,7 +359,7 @@ def _kick(v, w, F, T, D, inv_m, inv_I, dt, gz, bad, acc):
         acc[c, 3] = pt
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def _half_interval_powers(v, w, F, T, D, inv_m, inv_I, dt, gz, acc):
     """Mean dissipated power [W] per channel over the half step (n, n+1/2) ahead.
 
@@ -361,7 +391,7 @@ def _half_interval_powers(v, w, F, T, D, inv_m, inv_I, dt, gz, acc):
         acc[c, 3] = pt
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _large_displacement(x, large_ids, large_x_ref, lx, ly):
     dm = 0.0
     for b in range(large_ids.shape[0]):
@@ -375,15 +405,13 @@ def _large_displacement(x, large_ids, large_x_ref, lx, ly):
     return dm
 
 
-@njit(cache=True)
-def _force_kick(x, v, w, F, T, D, inv_m, inv_I, radius, dt, gz, lx, ly, p, index, count, cap,
-                cross_i, cross_j, n_cross, cross_res, nchunks, large_ids, large_start, large_index,
-                work, acc, bad):
+@njit(cache=True, error_model="numpy")
+def _force_kick(x, v, w, F, T, D, inv_m, inv_I, radius, dt, gz, lx, ly, p, lists,
+                large_ids, large_start, large_index, work, acc, bad):
     """Second half of a step: forces at the new positions, half kick, work per channel.
 
     Returns True when a velocity became non-finite."""
-    compute_forces(x, v, w, radius, index, count, cap, cross_i, cross_j, n_cross, cross_res,
-                   lx, ly, p, F, T, D, nchunks)
+    compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D)
     add_large_forces(x, v, w, radius, large_ids, large_start, large_index, lx, ly, p, F, T, D)
     _kick(v, w, F, T, D, inv_m, inv_I, dt, gz, bad, acc)
     for k in range(work.shape[0]):
@@ -397,10 +425,9 @@ def _force_kick(x, v, w, F, T, D, inv_m, inv_I, radius, dt, gz, lx, ly, p, index
     return False
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def advance(nsteps, x, v, w, F, T, D, inv_m, inv_I, radius, small, image, dt, gz, lx, ly, p,
-            index, count, cap, cross_i, cross_j, n_cross, cross_res, nchunks, x_ref, skin,
-            large_ids, large_start, large_index, large_x_ref, skin_large, d_small_at_large_build,
+            lists, x_ref, skin, large_ids, large_start, large_index, large_x_ref, skin_large, d_small_at_large_build,
             work, acc, dmax, bad):
     """Run up to ``nsteps`` velocity-Verlet steps; stop when a list must be rebuilt.
 
@@ -428,9 +455,8 @@ def advance(nsteps, x, v, w, F, T, D, inv_m, inv_I, radius, small, image, dt, gz
             dl = _large_displacement(x, large_ids, large_x_ref, lx, ly)
             if dl + math.sqrt(d2) + d_small_at_large_build > skin_large:
                 return s, REBUILD_LARGE
-        if _force_kick(x, v, w, F, T, D, inv_m, inv_I, radius, dt, gz, lx, ly, p, index, count, cap,
-                       cross_i, cross_j, n_cross, cross_res, nchunks, large_ids, large_start,
-                       large_index, work, acc, bad):
+        if _force_kick(x, v, w, F, T, D, inv_m, inv_I, radius, dt, gz, lx, ly, p, lists,
+                       large_ids, large_start, large_index, work, acc, bad):
             return s + 1, NONFINITE
     return nsteps, DONE
 
@@ -443,18 +469,17 @@ def _pot(x, radius, i, j, lx, ly, p):
     return pair_potential(dx * dx + dy * dy + dz * dz, radius[i], radius[j], p)
 
 
-@njit(cache=True)
-def potential_energy(x, radius, index, count, cap, cross_i, cross_j, n_cross,
-                     large_ids, large_start, large_index, lx, ly, p, out):
+@njit(cache=True, error_model="numpy")
+def potential_energy(x, radius, lists, large_ids, large_start, large_index, lx, ly, p, out):
     """Elastic and adhesive energy of all contacts [J] into out (2,)."""
+    own_i, own_j, own_start, cross_i, cross_j, cross_i_start = lists[:6]
     el = 0.0
     ad = 0.0
-    for i in range(x.shape[0]):
-        for q in range(i * cap, i * cap + count[i]):
-            e, a = _pot(x, radius, i, index[q], lx, ly, p)
-            el += e
-            ad += a
-    for k in range(n_cross):
+    for k in range(own_start[-1]):
+        e, a = _pot(x, radius, own_i[k], own_j[k], lx, ly, p)
+        el += e
+        ad += a
+    for k in range(cross_i_start[-1]):
         e, a = _pot(x, radius, cross_i[k], cross_j[k], lx, ly, p)
         el += e
         ad += a
@@ -467,18 +492,16 @@ def potential_energy(x, radius, index, count, cap, cross_i, cross_j, n_cross,
     out[1] = ad
 
 
-@njit(cache=True)
-def contact_counts(x, radius, index, count, cap, cross_i, cross_j, n_cross,
-                   large_ids, large_start, large_index, lx, ly, out):
+@njit(cache=True, error_model="numpy")
+def contact_counts(x, radius, lists, large_ids, large_start, large_index, lx, ly, out):
     """Number of overlapping partners of every body into out (N,) int."""
+    own_i, own_j, own_start, cross_i, cross_j, cross_i_start = lists[:6]
     out[:] = 0
-    for i in range(x.shape[0]):
-        for q in range(i * cap, i * cap + count[i]):
-            j = index[q]
-            if _touching(x, radius, i, j, lx, ly):
-                out[i] += 1
-                out[j] += 1
-    for k in range(n_cross):
+    for k in range(own_start[-1]):
+        if _touching(x, radius, own_i[k], own_j[k], lx, ly):
+            out[own_i[k]] += 1
+            out[own_j[k]] += 1
+    for k in range(cross_i_start[-1]):
         if _touching(x, radius, cross_i[k], cross_j[k], lx, ly):
             out[cross_i[k]] += 1
             out[cross_j[k]] += 1
@@ -638,9 +661,8 @@ class Simulation:
     def compute_forces(self) -> None:
         """Forces and torques at the current state (no time advance)."""
         s, nl, b = self.state, self.nlist, self.state.box
-        compute_forces(s.x, s.v, s.omega, s.radius, nl.index, nl.count, nl.cap, nl.cross_i, nl.cross_j,
-                       nl.n_cross, nl.cross_res, b.lx, b.ly, self.params, self.F, self.T, self.D,
-                       nl.nchunks)
+        compute_forces(s.x, s.v, s.omega, s.radius, nl.kernel_lists(), b.lx, b.ly, self.params,
+                       self.F, self.T, self.D)
         add_large_forces(s.x, s.v, s.omega, s.radius, nl.large_ids, nl.large_start, nl.large_index,
                          b.lx, b.ly, self.params, self.F, self.T, self.D)
 
@@ -656,9 +678,7 @@ class Simulation:
             large_ref = getattr(nl, "large_x_ref", _NO_LARGE)
             done, status = advance(left, s.x, s.v, s.omega, self.F, self.T, self.D, self.inv_m,
                                    self.inv_I, s.radius, nl.small, s.image, self.dt, self.gravity,
-                                   b.lx, b.ly, self.params, nl.index, nl.count, nl.cap, nl.cross_i,
-                                   nl.cross_j, nl.n_cross, nl.cross_res, nl.nchunks, nl.x_ref,
-                                   self.skin, nl.large_ids, nl.large_start, nl.large_index,
+                                   b.lx, b.ly, self.params, nl.kernel_lists(), nl.x_ref, self.skin, nl.large_ids, nl.large_start, nl.large_index,
                                    large_ref, self.skin_large, self._d_small_at_large_build,
                                    self.work, self._acc, self._dmax, self._bad)
             if status == REBUILD and done == 0 and rebuilt_before:
@@ -674,9 +694,8 @@ class Simulation:
                 else:
                     self._rebuild_large()
                 bad = _force_kick(s.x, s.v, s.omega, self.F, self.T, self.D, self.inv_m, self.inv_I,
-                                  s.radius, self.dt, self.gravity, b.lx, b.ly, self.params, nl.index,
-                                  nl.count, nl.cap, nl.cross_i, nl.cross_j, nl.n_cross, nl.cross_res,
-                                  nl.nchunks, nl.large_ids, nl.large_start, nl.large_index,
+                                  s.radius, self.dt, self.gravity, b.lx, b.ly, self.params,
+                                  nl.kernel_lists(), nl.large_ids, nl.large_start, nl.large_index,
                                   self.work, self._acc, self._bad)
                 done += 1
                 status = NONFINITE if bad else DONE
@@ -694,7 +713,7 @@ class Simulation:
         """Elastic (Hertz) and adhesive (DMT surface) energy of all contacts [J]."""
         s, nl, b = self.state, self.nlist, self.state.box
         out = np.zeros(2)
-        potential_energy(s.x, s.radius, nl.index, nl.count, nl.cap, nl.cross_i, nl.cross_j, nl.n_cross, nl.large_ids, nl.large_start,
+        potential_energy(s.x, s.radius, nl.kernel_lists(), nl.large_ids, nl.large_start,
                          nl.large_index, b.lx, b.ly, self.params, out)
         return float(out[0]), float(out[1])
 
@@ -730,7 +749,7 @@ class Simulation:
         """Number of contacts (overlaps) of every body."""
         s, nl, b = self.state, self.nlist, self.state.box
         out = np.zeros(s.n, np.int64)
-        contact_counts(s.x, s.radius, nl.index, nl.count, nl.cap, nl.cross_i, nl.cross_j, nl.n_cross, nl.large_ids, nl.large_start,
+        contact_counts(s.x, s.radius, nl.kernel_lists(), nl.large_ids, nl.large_start,
                        nl.large_index, b.lx, b.ly, out)
         return out
 

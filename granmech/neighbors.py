@@ -35,6 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from .contact import N_PAIR_RESULTS
+
 
 @njit(cache=True, inline="always")
 def minimum_image(d, L):
@@ -177,29 +179,58 @@ def _verlet_rows(x, radius, skin, lx, ly, nx, ny, nz, cell_start, cell_items, ce
 
 
 @njit(cache=True)
-def _split_cross(index, count, cap, nchunks, cross_i, cross_j):
-    """Move the entries whose partner lies in another chunk out of the rows.
+def _flatten_pairs(index, count, cap, nchunks, own_i, own_j, own_start, cross_i, cross_j,
+                   cross_i_start, cross_by_j, cross_j_start):
+    """The rows as flat pair lists, split by body range.
 
     Bodies are split into ``nchunks`` equal ranges [c n/nchunks, (c+1) n/nchunks).
-    Row i keeps the partners of its own chunk (``count[i]`` updated); the
-    others go, in row order, to (cross_i, cross_j).  Returns their number."""
+    Pairs with both bodies in range c go, in row order, to
+    own_i/own_j[own_start[c]:own_start[c+1]]; the others to (cross_i, cross_j),
+    in row order (so grouped by the range of i: cross_i_start), and
+    ``cross_by_j[cross_j_start[c]:cross_j_start[c+1]]`` lists, in increasing
+    order, the cross pairs whose j lies in range c.  Returns the number of
+    cross pairs."""
     n = count.shape[0]
     m = 0
+    t = 0
     for c in range(nchunks):
         lo = c * n // nchunks
         hi = (c + 1) * n // nchunks
+        own_start[c] = t
+        cross_i_start[c] = m
         for i in range(lo, hi):
-            keep = 0
             for q in range(i * cap, i * cap + count[i]):
                 j = index[q]
                 if lo <= j < hi:
-                    index[i * cap + keep] = j
-                    keep += 1
+                    own_i[t] = i
+                    own_j[t] = j
+                    t += 1
                 else:
                     cross_i[m] = i
                     cross_j[m] = j
                     m += 1
-            count[i] = keep
+    own_start[nchunks] = t
+    cross_i_start[nchunks] = m
+    # counting sort of the cross pairs by the range of j (stable)
+    cross_j_start[:] = 0
+    for k in range(m):
+        c = (cross_j[k] * nchunks) // n
+        while cross_j[k] >= (c + 1) * n // nchunks:
+            c += 1
+        while cross_j[k] < c * n // nchunks:
+            c -= 1
+        cross_j_start[c + 1] += 1
+    for c in range(nchunks):
+        cross_j_start[c + 1] += cross_j_start[c]
+    fill = cross_j_start[:nchunks].copy()
+    for k in range(m):
+        c = (cross_j[k] * nchunks) // n
+        while cross_j[k] >= (c + 1) * n // nchunks:
+            c += 1
+        while cross_j[k] < c * n // nchunks:
+            c -= 1
+        cross_by_j[fill[c]] = k
+        fill[c] += 1
     return m
 
 
@@ -314,9 +345,15 @@ class NeighborList:
                              f"the neighbour cutoff {cs:.3g} m wide (minimum image)")
         self.nchunks = int(nchunks)
         self.cap = 16
+        self.own_i = np.empty(0, np.int32)
+        self.own_j = np.empty(0, np.int32)
+        self.own_start = np.zeros(self.nchunks + 1, np.int64)
         self.cross_i = np.empty(0, np.int32)
         self.cross_j = np.empty(0, np.int32)
-        self.cross_res = np.empty((0, 31))
+        self.cross_i_start = np.zeros(self.nchunks + 1, np.int64)
+        self.cross_by_j = np.empty(0, np.int32)
+        self.cross_j_start = np.zeros(self.nchunks + 1, np.int64)
+        self.cross_res = np.empty((N_PAIR_RESULTS, 0))
         self.n_cross = 0
         self.count = np.zeros(len(radius), np.int32)
         self.index = np.empty(len(radius) * self.cap, np.int32)
@@ -372,11 +409,16 @@ class NeighborList:
             self.stats.grown += 1
         total = int(self.count.sum())
         if len(self.cross_i) < total:
-            self.cross_i = np.empty(int(total * 1.2) + 16, np.int32)
-            self.cross_j = np.empty(int(total * 1.2) + 16, np.int32)
-            self.cross_res = np.empty((len(self.cross_i), 31))
-        self.n_cross = _split_cross(self.index, self.count, self.cap, self.nchunks,
-                                    self.cross_i, self.cross_j)
+            size = int(total * 1.2) + 16
+            self.own_i = np.empty(size, np.int32)
+            self.own_j = np.empty(size, np.int32)
+            self.cross_i = np.empty(size, np.int32)
+            self.cross_j = np.empty(size, np.int32)
+            self.cross_by_j = np.empty(size, np.int32)
+            self.cross_res = np.empty((N_PAIR_RESULTS, size))
+        self.n_cross = _flatten_pairs(self.index, self.count, self.cap, self.nchunks, self.own_i,
+                                      self.own_j, self.own_start, self.cross_i, self.cross_j,
+                                      self.cross_i_start, self.cross_by_j, self.cross_j_start)
         self._grid_cache = (zmin, nz, cell_start, cell_items)
         self._build_large(x, radius)
         self.x_ref[:] = x
@@ -385,6 +427,13 @@ class NeighborList:
         self.stats.cross = self.n_cross
         self.stats.capacity = self.cap
         self.stats.cells = self.nx * self.ny * nz
+
+    def kernel_lists(self) -> tuple:
+        """The pair lists as the force kernels take them: (own_i, own_j,
+        own_start, cross_i, cross_j, cross_i_start, cross_by_j, cross_j_start,
+        cross_res); see :func:`_flatten_pairs`."""
+        return (self.own_i, self.own_j, self.own_start, self.cross_i, self.cross_j,
+                self.cross_i_start, self.cross_by_j, self.cross_j_start, self.cross_res)
 
     def _build_large(self, x, radius):
         if len(self.large_ids) == 0:
@@ -402,11 +451,8 @@ class NeighborList:
 
     def pairs(self) -> np.ndarray:
         """All distinct candidate pairs (i < j) as an (n, 2) array, small and large (for tests)."""
-        n = len(self.count)
-        rows = np.repeat(np.arange(n), self.count)
-        mask = np.arange(self.cap)[None, :] < self.count[:, None]
-        cols = self.index[: n * self.cap].reshape(n, self.cap)[mask]
-        small_pairs = np.concatenate([np.stack([rows, cols], axis=1),
+        n_own = self.own_start[-1]
+        small_pairs = np.concatenate([np.stack([self.own_i[:n_own], self.own_j[:n_own]], axis=1),
                                       np.stack([self.cross_i[: self.n_cross],
                                                 self.cross_j[: self.n_cross]], axis=1)])
         large_rows = np.repeat(self.large_ids, np.diff(self.large_start))
