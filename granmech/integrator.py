@@ -195,17 +195,16 @@ def compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D):
     listed pair is evaluated (the pair law is branch-free and gives zero for
     pairs that do not touch), BLK at a time in SIMD lanes.
 
-    Phase 1 (threaded over the body ranges): each range zeroes its bodies and
-    adds the pairs inside it.  Phase 2 (threaded): the cross-range pairs are
-    evaluated into ``cross_res``.  Phase 3 (threaded over the ranges): each
-    range adds the cross pairs' shares of its own bodies, in list order.  Every
+    Phase 1 (threaded over the body ranges): each range zeroes its bodies,
+    adds the pairs inside it, and evaluates the cross-range pairs listed in its
+    rows into ``cross_res``.  Phase 2 (threaded over the ranges): each range
+    adds the cross pairs' shares of its own bodies, in list order.  Every
     body's sum is thus taken in a fixed order: the result is bit-identical
     whatever the number of threads.
     """
     own_i, own_j, own_start, cross_i, cross_j, cross_i_start, cross_by_j, cross_j_start, cross_res = lists
     n = x.shape[0]
     nchunks = own_start.shape[0] - 1
-    n_cross = cross_i_start[nchunks]
     for c in prange(nchunks):
         lo = c * n // nchunks
         hi = (c + 1) * n // nchunks
@@ -218,17 +217,14 @@ def compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D):
         buf = np.zeros(NROW * BLK)
         _pairs_in_blocks(x, v, w, radius, own_i, own_j, own_start[c], own_start[c + 1],
                          lx, ly, p, F, T, D, buf)
-    nblocks = (n_cross + BLK - 1) // BLK
-    for c in prange(nblocks):
-        buf = np.zeros(NROW * BLK)
-        k0 = c * BLK
-        k1 = min(k0 + BLK, n_cross)
-        for k in range(k0, k1):
-            _gather(buf, k - k0, x, v, w, radius, cross_i[k], cross_j[k], lx, ly)
-        _pair_block(buf, p)
-        for m in range(NRES):
+        for k0 in range(cross_i_start[c], cross_i_start[c + 1], BLK):
+            k1 = min(k0 + BLK, cross_i_start[c + 1])
             for k in range(k0, k1):
-                cross_res[m, k] = buf[(NIN + m) * BLK + k - k0]
+                _gather(buf, k - k0, x, v, w, radius, cross_i[k], cross_j[k], lx, ly)
+            _pair_block(buf, p)
+            for m in range(NRES):
+                for k in range(k0, k1):
+                    cross_res[m, k] = buf[(NIN + m) * BLK + k - k0]
     res = cross_res.ravel()
     stride = cross_res.shape[1]
     for c in prange(nchunks):
@@ -274,6 +270,34 @@ def _wrap_axis(x, image, i, k, L):
             image[i, k] += 1
 
 
+@njit(cache=True, inline="always")
+def _half_kick(v, w, F, T, inv_m, inv_I, h, gz, i):
+    """v += h F/m (+ h g for free bodies), w += h T/I for body i."""
+    for k in range(3):
+        v[i, k] += h * F[i, k] * inv_m[i]
+        w[i, k] += h * T[i, k] * inv_I[i]
+    if inv_m[i] > 0.0:
+        v[i, 2] += h * gz
+
+
+@njit(cache=True, inline="always")
+def _drift(x, v, dt, lx, ly, image, x_ref, small, i):
+    """x += dt v for body i (x, y wrapped); its squared displacement since the
+    last list build (0 for large bodies)."""
+    for k in range(3):
+        x[i, k] += dt * v[i, k]
+    if x[i, 0] >= lx or x[i, 0] < 0.0:
+        _wrap_axis(x, image, i, 0, lx)
+    if x[i, 1] >= ly or x[i, 1] < 0.0:
+        _wrap_axis(x, image, i, 1, ly)
+    if not small[i]:
+        return 0.0
+    dx = minimum_image(x[i, 0] - x_ref[i, 0], lx)
+    dy = minimum_image(x[i, 1] - x_ref[i, 1], ly)
+    dz = x[i, 2] - x_ref[i, 2]
+    return dx * dx + dy * dy + dz * dz
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def _kick_drift(x, v, w, F, T, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, dmax):
     """First half kick and drift; largest squared displacement of small bodies per chunk."""
@@ -285,24 +309,10 @@ def _kick_drift(x, v, w, F, T, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small
         hi = (c + 1) * n // nchunks
         dm = 0.0
         for i in range(lo, hi):
-            for k in range(3):
-                v[i, k] += h * F[i, k] * inv_m[i]
-                w[i, k] += h * T[i, k] * inv_I[i]
-            if inv_m[i] > 0.0:
-                v[i, 2] += h * gz
-            for k in range(3):
-                x[i, k] += dt * v[i, k]
-            if x[i, 0] >= lx or x[i, 0] < 0.0:
-                _wrap_axis(x, image, i, 0, lx)
-            if x[i, 1] >= ly or x[i, 1] < 0.0:
-                _wrap_axis(x, image, i, 1, ly)
-            if small[i]:
-                dx = minimum_image(x[i, 0] - x_ref[i, 0], lx)
-                dy = minimum_image(x[i, 1] - x_ref[i, 1], ly)
-                dz = x[i, 2] - x_ref[i, 2]
-                d2 = dx * dx + dy * dy + dz * dz
-                if d2 > dm:
-                    dm = d2
+            _half_kick(v, w, F, T, inv_m, inv_I, h, gz, i)
+            d2 = _drift(x, v, dt, lx, ly, image, x_ref, small, i)
+            if d2 > dm:
+                dm = d2
         dmax[c] = dm
 
 
@@ -318,15 +328,19 @@ def _body_powers(D, i, v0, v1, v2, w0, w1, w2):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _kick(v, w, F, T, D, inv_m, inv_I, dt, gz, bad, acc):
-    """Second half kick; the power of every dissipation channel at the new velocities.
+def _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, dmax, bad, acc,
+          then_drift):
+    """Second half kick; the power of every dissipation channel at the new
+    velocities; with ``then_drift`` also the next step's first half kick and
+    drift (one pass over the bodies instead of two: same arithmetic).
 
     With velocity Verlet the kinetic energy changes over the kicks that use
     the forces of step n+1 (from v_{n+1/2} to v_{n+3/2}) by exactly
     dt F_{n+1} . v_{n+1}: evaluating the dissipative forces with the full-step
     velocities v_{n+1} makes the ledger consistent with the integrator (the
     half-step velocities would leave an error of order eta dt / m).
-    Per chunk: a non-finite flag in ``bad`` and the four powers in ``acc`` [W]."""
+    Per chunk: a non-finite flag in ``bad``, the four powers in ``acc`` [W] and
+    (with ``then_drift``) the largest squared displacement in ``dmax``."""
     n = v.shape[0]
     nchunks = bad.shape[0]
     h = 0.5 * dt
@@ -338,12 +352,9 @@ def _kick(v, w, F, T, D, inv_m, inv_I, dt, gz, bad, acc):
         ps = 0.0
         pr = 0.0
         pt = 0.0
+        dm = 0.0
         for i in range(lo, hi):
-            for k in range(3):
-                v[i, k] += h * F[i, k] * inv_m[i]
-                w[i, k] += h * T[i, k] * inv_I[i]
-            if inv_m[i] > 0.0:
-                v[i, 2] += h * gz
+            _half_kick(v, w, F, T, inv_m, inv_I, h, gz, i)
             a, b, e, g = _body_powers(D, i, v[i, 0], v[i, 1], v[i, 2], w[i, 0], w[i, 1], w[i, 2])
             pn += a
             ps += b
@@ -352,11 +363,17 @@ def _kick(v, w, F, T, D, inv_m, inv_I, dt, gz, bad, acc):
             s = v[i, 0] + v[i, 1] + v[i, 2] + w[i, 0] + w[i, 1] + w[i, 2]
             if not math.isfinite(s):
                 flag = 1
+            if then_drift:
+                _half_kick(v, w, F, T, inv_m, inv_I, h, gz, i)
+                d2 = _drift(x, v, dt, lx, ly, image, x_ref, small, i)
+                if d2 > dm:
+                    dm = d2
         bad[c] = flag
         acc[c, 0] = pn
         acc[c, 1] = ps
         acc[c, 2] = pr
         acc[c, 3] = pt
+        dmax[c] = dm
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -407,13 +424,16 @@ def _large_displacement(x, large_ids, large_x_ref, lx, ly):
 
 @njit(cache=True, error_model="numpy")
 def _force_kick(x, v, w, F, T, D, inv_m, inv_I, radius, dt, gz, lx, ly, p, lists,
-                large_ids, large_start, large_index, work, acc, bad):
-    """Second half of a step: forces at the new positions, half kick, work per channel.
+                large_ids, large_start, large_index, work, acc, bad, image, x_ref, small, dmax,
+                then_drift):
+    """Second half of a step: forces at the new positions, half kick, work per
+    channel; with ``then_drift`` also the next step's kick and drift.
 
     Returns True when a velocity became non-finite."""
     compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D)
     add_large_forces(x, v, w, radius, large_ids, large_start, large_index, lx, ly, p, F, T, D)
-    _kick(v, w, F, T, D, inv_m, inv_I, dt, gz, bad, acc)
+    _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, dmax, bad, acc,
+          then_drift)
     for k in range(work.shape[0]):
         tot = 0.0
         for c in range(acc.shape[0]):
@@ -426,9 +446,26 @@ def _force_kick(x, v, w, F, T, D, inv_m, inv_I, radius, dt, gz, lx, ly, p, lists
 
 
 @njit(cache=True, error_model="numpy")
+def _must_rebuild(x, dmax, half_skin2, large_ids, large_x_ref, lx, ly, skin_large,
+                  d_small_at_large_build):
+    """DONE, REBUILD or REBUILD_LARGE after a drift (see :func:`advance`)."""
+    d2 = 0.0
+    for c in range(dmax.shape[0]):
+        if dmax[c] > d2:
+            d2 = dmax[c]
+    if d2 > half_skin2:
+        return REBUILD
+    if large_ids.shape[0] > 0:
+        dl = _large_displacement(x, large_ids, large_x_ref, lx, ly)
+        if dl + math.sqrt(d2) + d_small_at_large_build > skin_large:
+            return REBUILD_LARGE
+    return DONE
+
+
+@njit(cache=True, error_model="numpy")
 def advance(nsteps, x, v, w, F, T, D, inv_m, inv_I, radius, small, image, dt, gz, lx, ly, p,
-            lists, x_ref, skin, large_ids, large_start, large_index, large_x_ref, skin_large, d_small_at_large_build,
-            work, acc, dmax, bad):
+            lists, x_ref, skin, large_ids, large_start, large_index, large_x_ref, skin_large,
+            d_small_at_large_build, work, acc, dmax, bad):
     """Run up to ``nsteps`` velocity-Verlet steps; stop when a list must be rebuilt.
 
     ``work`` (4,) accumulates the dissipated work per channel [J].  Returns
@@ -441,22 +478,23 @@ def advance(nsteps, x, v, w, F, T, D, inv_m, inv_I, radius, small, image, dt, gz
       caller rebuilds the list and completes the step with :func:`_force_kick`.
       Forces are therefore never evaluated on a stale list;
     * NONFINITE: a velocity became NaN or infinite.
+
+    The second half kick of a step and the first of the next use the same
+    forces; they are made in one pass with the drift (:func:`_kick`).
     """
+    if nsteps <= 0:
+        return 0, DONE
     half_skin2 = 0.25 * skin * skin
+    _kick_drift(x, v, w, F, T, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, dmax)
     for s in range(nsteps):
-        _kick_drift(x, v, w, F, T, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, dmax)
-        d2 = 0.0
-        for c in range(dmax.shape[0]):
-            if dmax[c] > d2:
-                d2 = dmax[c]
-        if d2 > half_skin2:
-            return s, REBUILD
-        if large_ids.shape[0] > 0:
-            dl = _large_displacement(x, large_ids, large_x_ref, lx, ly)
-            if dl + math.sqrt(d2) + d_small_at_large_build > skin_large:
-                return s, REBUILD_LARGE
+        status = _must_rebuild(x, dmax, half_skin2, large_ids, large_x_ref, lx, ly, skin_large,
+                               d_small_at_large_build)
+        if status != DONE:
+            return s, status
+        last = s == nsteps - 1
         if _force_kick(x, v, w, F, T, D, inv_m, inv_I, radius, dt, gz, lx, ly, p, lists,
-                       large_ids, large_start, large_index, work, acc, bad):
+                       large_ids, large_start, large_index, work, acc, bad, image, x_ref, small,
+                       dmax, not last):
             return s + 1, NONFINITE
     return nsteps, DONE
 
@@ -678,8 +716,8 @@ class Simulation:
             large_ref = getattr(nl, "large_x_ref", _NO_LARGE)
             done, status = advance(left, s.x, s.v, s.omega, self.F, self.T, self.D, self.inv_m,
                                    self.inv_I, s.radius, nl.small, s.image, self.dt, self.gravity,
-                                   b.lx, b.ly, self.params, nl.kernel_lists(), nl.x_ref, self.skin, nl.large_ids, nl.large_start, nl.large_index,
-                                   large_ref, self.skin_large, self._d_small_at_large_build,
+                                   b.lx, b.ly, self.params, nl.kernel_lists(), nl.x_ref, self.skin,
+                                   nl.large_ids, nl.large_start, nl.large_index, large_ref, self.skin_large, self._d_small_at_large_build,
                                    self.work, self._acc, self._dmax, self._bad)
             if status == REBUILD and done == 0 and rebuilt_before:
                 vmax = float(np.sqrt(np.einsum("ij,ij->i", s.v, s.v)).max())
@@ -696,7 +734,8 @@ class Simulation:
                 bad = _force_kick(s.x, s.v, s.omega, self.F, self.T, self.D, self.inv_m, self.inv_I,
                                   s.radius, self.dt, self.gravity, b.lx, b.ly, self.params,
                                   nl.kernel_lists(), nl.large_ids, nl.large_start, nl.large_index,
-                                  self.work, self._acc, self._bad)
+                                  self.work, self._acc, self._bad, s.image, nl.x_ref, nl.small,
+                                  self._dmax, False)
                 done += 1
                 status = NONFINITE if bad else DONE
             left -= done

@@ -87,6 +87,20 @@ def _bin_cells(x, small, lx, ly, zmin, cs_x, cs_y, cs_z, nx, ny, nz):
     return counts, items, cell_xyz
 
 
+@njit(cache=True)
+def _morton_keys(cxyz):
+    """Morton (Z-curve) keys of integer cell coordinates (M, 3), 21 bits per axis."""
+    m = cxyz.shape[0]
+    key = np.zeros(m, np.int64)
+    for k in range(m):
+        code = 0
+        for bit in range(21):
+            for ax in range(3):
+                code |= ((np.int64(cxyz[k, ax]) >> bit) & 1) << (3 * bit + ax)
+        key[k] = code
+    return key
+
+
 @njit(cache=True, inline="always")
 def _wrap_cell(c, n):
     if c < 0:
@@ -386,9 +400,16 @@ class NeighborList:
                                        self.cs_z, self.nx, self.ny, nz)
 
     def spatial_order(self, x: np.ndarray) -> np.ndarray:
-        """A permutation that puts the small bodies in cell order and the large ones last."""
-        _, _, _, items, _ = self.bin(x)
-        return np.concatenate([items.astype(np.int64), self.large_ids])
+        """A permutation that puts the small bodies in Morton (Z-curve) order of
+        their cells and the large ones last.
+
+        Along the curve, neighbours are close in memory, and the equal body
+        ranges of the force loop are compact blobs rather than thin slabs, so
+        few pairs cross between ranges."""
+        _, _, _, items, cell_xyz = self.bin(x)
+        key = _morton_keys(cell_xyz[items])
+        order = items[np.argsort(key, kind="stable")]
+        return np.concatenate([order.astype(np.int64), self.large_ids])
 
     def build(self, x: np.ndarray, radius: np.ndarray) -> None:
         """Rebuild the grid, the Verlet list and the large bodies' lists at positions x [m]."""
