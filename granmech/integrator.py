@@ -139,8 +139,8 @@ def _pair_block(buf, p):
 
 
 @njit(cache=True, inline="always")
-def _add_i(F, T, D, i, r, k, stride):
-    """Add body i's share of a pair's results r[m * stride + k], m < NRES.
+def _add_i(F, T, D, i, r, k, sm, sk):
+    """Add body i's share of pair k's results r[m * sm + k * sk], m < NRES.
 
     The results (from :func:`granmech.contact.pair_interaction`) are: force on i
     [0:3], torques on i [3:6] and on j [6:9], then the dissipative parts --
@@ -150,26 +150,26 @@ def _add_i(F, T, D, i, r, k, stride):
     them per body: normal damping force [0:3], sliding force [3:6], sliding
     torque [6:9], rolling torque [9:12], twisting torque [12:15]."""
     for m in range(3):
-        F[i, m] += r[m * stride + k]
-        T[i, m] += r[(3 + m) * stride + k]
-        D[i, m] += r[(9 + m) * stride + k]
-        D[i, 3 + m] += r[(12 + m) * stride + k]
-        D[i, 6 + m] += r[(15 + m) * stride + k]
-        D[i, 9 + m] += r[(21 + m) * stride + k]
-        D[i, 12 + m] += r[(24 + m) * stride + k]
+        F[i, m] += r[m * sm + k * sk]
+        T[i, m] += r[(3 + m) * sm + k * sk]
+        D[i, m] += r[(9 + m) * sm + k * sk]
+        D[i, 3 + m] += r[(12 + m) * sm + k * sk]
+        D[i, 6 + m] += r[(15 + m) * sm + k * sk]
+        D[i, 9 + m] += r[(21 + m) * sm + k * sk]
+        D[i, 12 + m] += r[(24 + m) * sm + k * sk]
 
 
 @njit(cache=True, inline="always")
-def _add_j(F, T, D, j, r, k, stride):
+def _add_j(F, T, D, j, r, k, sm, sk):
     """Add the partner j's share of a pair's results (see :func:`_add_i`)."""
     for m in range(3):
-        F[j, m] -= r[m * stride + k]
-        T[j, m] += r[(6 + m) * stride + k]
-        D[j, m] -= r[(9 + m) * stride + k]
-        D[j, 3 + m] -= r[(12 + m) * stride + k]
-        D[j, 6 + m] += r[(18 + m) * stride + k]
-        D[j, 9 + m] -= r[(21 + m) * stride + k]
-        D[j, 12 + m] -= r[(24 + m) * stride + k]
+        F[j, m] -= r[m * sm + k * sk]
+        T[j, m] += r[(6 + m) * sm + k * sk]
+        D[j, m] -= r[(9 + m) * sm + k * sk]
+        D[j, 3 + m] -= r[(12 + m) * sm + k * sk]
+        D[j, 6 + m] += r[(18 + m) * sm + k * sk]
+        D[j, 9 + m] -= r[(21 + m) * sm + k * sk]
+        D[j, 12 + m] -= r[(24 + m) * sm + k * sk]
 
 
 @njit(cache=True, inline="always")
@@ -183,17 +183,20 @@ def _pairs_in_blocks(x, v, w, radius, pi, pj, k0, k1, lx, ly, p, F, T, D, buf):
             _gather(buf, k - b0, x, v, w, radius, pi[k], pj[k], lx, ly)
         _pair_block(buf, p)
         for k in range(b0, b1):
-            _add_i(F, T, D, pi[k], res, k - b0, BLK)
-            _add_j(F, T, D, pj[k], res, k - b0, BLK)
+            _add_i(F, T, D, pi[k], res, k - b0, BLK, 1)
+            _add_j(F, T, D, pj[k], res, k - b0, BLK, 1)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D):
+def compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D, zero=True):
     """Forces F, torques T [N, N m] and dissipative parts D of all small-small pairs.
 
     ``lists`` is :meth:`granmech.neighbors.NeighborList.kernel_lists`.  Every
     listed pair is evaluated (the pair law is branch-free and gives zero for
     pairs that do not touch), BLK at a time in SIMD lanes.
+
+    F, T and D are zeroed first unless ``zero`` is False (the integrator's
+    kick pass leaves them zero after their last use).
 
     Phase 1 (threaded over the body ranges): each range zeroes its bodies,
     adds the pairs inside it, and evaluates the cross-range pairs listed in its
@@ -208,12 +211,9 @@ def compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D):
     for c in prange(nchunks):
         lo = c * n // nchunks
         hi = (c + 1) * n // nchunks
-        for i in range(lo, hi):
-            for m in range(3):
-                F[i, m] = 0.0
-                T[i, m] = 0.0
-            for m in range(15):
-                D[i, m] = 0.0
+        if zero:
+            for i in range(lo, hi):
+                _zero_body(F, T, D, i)
         buf = np.zeros(NROW * BLK)
         _pairs_in_blocks(x, v, w, radius, own_i, own_j, own_start[c], own_start[c + 1],
                          lx, ly, p, F, T, D, buf)
@@ -222,17 +222,16 @@ def compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D):
             for k in range(k0, k1):
                 _gather(buf, k - k0, x, v, w, radius, cross_i[k], cross_j[k], lx, ly)
             _pair_block(buf, p)
-            for m in range(NRES):
-                for k in range(k0, k1):
-                    cross_res[m, k] = buf[(NIN + m) * BLK + k - k0]
+            for k in range(k0, k1):
+                for m in range(NRES):
+                    cross_res[k, m] = buf[(NIN + m) * BLK + k - k0]
     res = cross_res.ravel()
-    stride = cross_res.shape[1]
     for c in prange(nchunks):
         for k in range(cross_i_start[c], cross_i_start[c + 1]):
-            _add_i(F, T, D, cross_i[k], res, k, stride)
+            _add_i(F, T, D, cross_i[k], res, k, 1, NRES)
         for q in range(cross_j_start[c], cross_j_start[c + 1]):
             k = cross_by_j[q]
-            _add_j(F, T, D, cross_j[k], res, k, stride)
+            _add_j(F, T, D, cross_j[k], res, k, 1, NRES)
 
 
 @njit(cache=True, error_model="numpy")
@@ -248,8 +247,8 @@ def add_large_forces(x, v, w, radius, large_ids, large_start, large_index, lx, l
                 _gather(buf, q - b0, x, v, w, radius, i, large_index[q], lx, ly)
             _pair_block(buf, p)
             for q in range(b0, b1):
-                _add_i(F, T, D, i, res, q - b0, BLK)
-                _add_j(F, T, D, large_index[q], res, q - b0, BLK)
+                _add_i(F, T, D, i, res, q - b0, BLK, 1)
+                _add_j(F, T, D, large_index[q], res, q - b0, BLK, 1)
 
 
 @njit(cache=True, inline="always")
@@ -268,6 +267,16 @@ def _wrap_axis(x, image, i, k, L):
         if x[i, k] >= L:  # round-off of the subtraction
             x[i, k] -= L
             image[i, k] += 1
+
+
+@njit(cache=True, inline="always")
+def _zero_body(F, T, D, i):
+    """F, T and D of body i set to zero."""
+    for m in range(3):
+        F[i, m] = 0.0
+        T[i, m] = 0.0
+    for m in range(15):
+        D[i, m] = 0.0
 
 
 @njit(cache=True, inline="always")
@@ -299,8 +308,9 @@ def _drift(x, v, dt, lx, ly, image, x_ref, small, i):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _kick_drift(x, v, w, F, T, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, dmax):
-    """First half kick and drift; largest squared displacement of small bodies per chunk."""
+def _kick_drift(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, dmax):
+    """First half kick and drift; largest squared displacement of small bodies
+    per chunk.  F, T, D are then zeroed (the next force evaluation adds into them)."""
     n = x.shape[0]
     nchunks = dmax.shape[0]
     h = 0.5 * dt
@@ -310,6 +320,7 @@ def _kick_drift(x, v, w, F, T, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small
         dm = 0.0
         for i in range(lo, hi):
             _half_kick(v, w, F, T, inv_m, inv_I, h, gz, i)
+            _zero_body(F, T, D, i)
             d2 = _drift(x, v, dt, lx, ly, image, x_ref, small, i)
             if d2 > dm:
                 dm = d2
@@ -340,7 +351,8 @@ def _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, d
     velocities v_{n+1} makes the ledger consistent with the integrator (the
     half-step velocities would leave an error of order eta dt / m).
     Per chunk: a non-finite flag in ``bad``, the four powers in ``acc`` [W] and
-    (with ``then_drift``) the largest squared displacement in ``dmax``."""
+    (with ``then_drift``) the largest squared displacement in ``dmax``; F, T
+    and D are then zeroed, ready for the next force evaluation."""
     n = v.shape[0]
     nchunks = bad.shape[0]
     h = 0.5 * dt
@@ -365,6 +377,7 @@ def _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, d
                 flag = 1
             if then_drift:
                 _half_kick(v, w, F, T, inv_m, inv_I, h, gz, i)
+                _zero_body(F, T, D, i)
                 d2 = _drift(x, v, dt, lx, ly, image, x_ref, small, i)
                 if d2 > dm:
                     dm = d2
@@ -429,8 +442,9 @@ def _force_kick(x, v, w, F, T, D, inv_m, inv_I, radius, dt, gz, lx, ly, p, lists
     """Second half of a step: forces at the new positions, half kick, work per
     channel; with ``then_drift`` also the next step's kick and drift.
 
-    Returns True when a velocity became non-finite."""
-    compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D)
+    F, T and D must be zero (as :func:`_kick_drift` and :func:`_kick` with
+    ``then_drift`` leave them).  Returns True when a velocity became non-finite."""
+    compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D, False)
     add_large_forces(x, v, w, radius, large_ids, large_start, large_index, lx, ly, p, F, T, D)
     _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, dmax, bad, acc,
           then_drift)
@@ -485,7 +499,7 @@ def advance(nsteps, x, v, w, F, T, D, inv_m, inv_I, radius, small, image, dt, gz
     if nsteps <= 0:
         return 0, DONE
     half_skin2 = 0.25 * skin * skin
-    _kick_drift(x, v, w, F, T, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, dmax)
+    _kick_drift(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, dmax)
     for s in range(nsteps):
         status = _must_rebuild(x, dmax, half_skin2, large_ids, large_x_ref, lx, ly, skin_large,
                                d_small_at_large_build)

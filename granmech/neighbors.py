@@ -367,7 +367,7 @@ class NeighborList:
         self.cross_i_start = np.zeros(self.nchunks + 1, np.int64)
         self.cross_by_j = np.empty(0, np.int32)
         self.cross_j_start = np.zeros(self.nchunks + 1, np.int64)
-        self.cross_res = np.empty((N_PAIR_RESULTS, 0))
+        self.cross_res = np.empty((0, N_PAIR_RESULTS))
         self.n_cross = 0
         self.count = np.zeros(len(radius), np.int32)
         self.index = np.empty(len(radius) * self.cap, np.int32)
@@ -436,7 +436,7 @@ class NeighborList:
             self.cross_i = np.empty(size, np.int32)
             self.cross_j = np.empty(size, np.int32)
             self.cross_by_j = np.empty(size, np.int32)
-            self.cross_res = np.empty((N_PAIR_RESULTS, size))
+            self.cross_res = np.empty((size, N_PAIR_RESULTS))
         self.n_cross = _flatten_pairs(self.index, self.count, self.cap, self.nchunks, self.own_i,
                                       self.own_j, self.own_start, self.cross_i, self.cross_j,
                                       self.cross_i_start, self.cross_by_j, self.cross_j_start)
