@@ -81,17 +81,25 @@ NROW = NIN + NRES
 
 @njit(cache=True, inline="always")
 def _gather(buf, k, x, v, w, radius, i, j, lx, ly):
-    """Inputs of pair (i, j) into column k of the block buffer."""
-    buf[0 * BLK + k] = minimum_image(x[i, 0] - x[j, 0], lx)
-    buf[1 * BLK + k] = minimum_image(x[i, 1] - x[j, 1], ly)
-    buf[2 * BLK + k] = x[i, 2] - x[j, 2]
+    """Inputs of pair (i, j) into column k of the block buffer; 1 if the two
+    bodies overlap, else 0."""
+    dx = minimum_image(x[i, 0] - x[j, 0], lx)
+    dy = minimum_image(x[i, 1] - x[j, 1], ly)
+    dz = x[i, 2] - x[j, 2]
+    ri = radius[i]
+    rj = radius[j]
+    buf[0 * BLK + k] = dx
+    buf[1 * BLK + k] = dy
+    buf[2 * BLK + k] = dz
     for m in range(3):
         buf[(3 + m) * BLK + k] = v[i, m]
         buf[(6 + m) * BLK + k] = v[j, m]
         buf[(9 + m) * BLK + k] = w[i, m]
         buf[(12 + m) * BLK + k] = w[j, m]
-    buf[15 * BLK + k] = radius[i]
-    buf[16 * BLK + k] = radius[j]
+    buf[15 * BLK + k] = ri
+    buf[16 * BLK + k] = rj
+    rs = ri + rj
+    return 1 if dx * dx + dy * dy + dz * dz < rs * rs else 0
 
 
 @njit(cache=True, inline="always")
@@ -173,18 +181,36 @@ def _add_j(F, T, D, j, r, k, sm, sk):
 
 
 @njit(cache=True, inline="always")
-def _pairs_in_blocks(x, v, w, radius, pi, pj, k0, k1, lx, ly, p, F, T, D, buf):
-    """Add the pairs (pi[k], pj[k]), k0 <= k < k1, to both bodies, BLK at a
-    time: gathered into the block buffer, evaluated in SIMD lanes, added in order."""
+def _flush(buf, bi, bj, nb, p, F, T, D):
+    """Evaluate the block and add its first nb pairs (bi[k], bj[k]) to both bodies."""
+    _pair_block(buf, p)
     res = buf[NIN * BLK:]
-    for b0 in range(k0, k1, BLK):
-        b1 = min(b0 + BLK, k1)
-        for k in range(b0, b1):
-            _gather(buf, k - b0, x, v, w, radius, pi[k], pj[k], lx, ly)
-        _pair_block(buf, p)
-        for k in range(b0, b1):
-            _add_i(F, T, D, pi[k], res, k - b0, BLK, 1)
-            _add_j(F, T, D, pj[k], res, k - b0, BLK, 1)
+    for k in range(nb):
+        _add_i(F, T, D, bi[k], res, k, BLK, 1)
+        _add_j(F, T, D, bj[k], res, k, BLK, 1)
+
+
+@njit(cache=True, inline="always")
+def _pairs_in_blocks(x, v, w, radius, pi, pj, k0, k1, lx, ly, p, F, T, D, buf, bi, bj):
+    """Add the pairs (pi[k], pj[k]), k0 <= k < k1, that overlap to both bodies.
+
+    Every pair is gathered into the next free column of the block buffer,
+    which only advances when the pair overlaps (no branch: the list holds
+    about 1/4 of pairs in the skin, which are then overwritten); full blocks
+    of BLK overlapping pairs are evaluated in SIMD lanes and added in order."""
+    nb = 0
+    for k in range(k0, k1):
+        i = pi[k]
+        j = pj[k]
+        t = _gather(buf, nb, x, v, w, radius, i, j, lx, ly)
+        bi[nb] = i
+        bj[nb] = j
+        nb += t
+        if nb == BLK:
+            _flush(buf, bi, bj, nb, p, F, T, D)
+            nb = 0
+    if nb > 0:
+        _flush(buf, bi, bj, nb, p, F, T, D)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -215,8 +241,10 @@ def compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D, zero=True):
             for i in range(lo, hi):
                 _zero_body(F, T, D, i)
         buf = np.zeros(NROW * BLK)
+        bi = np.empty(BLK, np.int32)
+        bj = np.empty(BLK, np.int32)
         _pairs_in_blocks(x, v, w, radius, own_i, own_j, own_start[c], own_start[c + 1],
-                         lx, ly, p, F, T, D, buf)
+                         lx, ly, p, F, T, D, buf, bi, bj)
         for k0 in range(cross_i_start[c], cross_i_start[c + 1], BLK):
             k1 = min(k0 + BLK, cross_i_start[c + 1])
             for k in range(k0, k1):
@@ -238,17 +266,22 @@ def compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D, zero=True):
 def add_large_forces(x, v, w, radius, large_ids, large_start, large_index, lx, ly, p, F, T, D):
     """Add the pairs of the large bodies (serial, fixed order)."""
     buf = np.zeros(NROW * BLK)
-    res = buf[NIN * BLK:]
+    bi = np.empty(BLK, np.int32)
+    bj = np.empty(BLK, np.int32)
+    nb = 0
     for b in range(large_ids.shape[0]):
         i = large_ids[b]
-        for b0 in range(large_start[b], large_start[b + 1], BLK):
-            b1 = min(b0 + BLK, large_start[b + 1])
-            for q in range(b0, b1):
-                _gather(buf, q - b0, x, v, w, radius, i, large_index[q], lx, ly)
-            _pair_block(buf, p)
-            for q in range(b0, b1):
-                _add_i(F, T, D, i, res, q - b0, BLK, 1)
-                _add_j(F, T, D, large_index[q], res, q - b0, BLK, 1)
+        for q in range(large_start[b], large_start[b + 1]):
+            j = large_index[q]
+            t = _gather(buf, nb, x, v, w, radius, i, j, lx, ly)
+            bi[nb] = i
+            bj[nb] = j
+            nb += t
+            if nb == BLK:
+                _flush(buf, bi, bj, nb, p, F, T, D)
+                nb = 0
+    if nb > 0:
+        _flush(buf, bi, bj, nb, p, F, T, D)
 
 
 @njit(cache=True, inline="always")
