@@ -217,21 +217,22 @@ def _pairs_in_blocks(x, v, w, radius, pi, pj, k0, k1, lx, ly, p, F, T, D, buf, b
 def compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D, zero=True):
     """Forces F, torques T [N, N m] and dissipative parts D of all small-small pairs.
 
-    ``lists`` is :meth:`granmech.neighbors.NeighborList.kernel_lists`.  Every
-    listed pair is evaluated (the pair law is branch-free and gives zero for
-    pairs that do not touch), BLK at a time in SIMD lanes.
+    ``lists`` is :meth:`granmech.neighbors.NeighborList.kernel_lists`.  The
+    listed pairs that overlap are evaluated BLK at a time in SIMD lanes.
 
     F, T and D are zeroed first unless ``zero`` is False (the integrator's
     kick pass leaves them zero after their last use).
 
     Phase 1 (threaded over the body ranges): each range zeroes its bodies,
     adds the pairs inside it, and evaluates the cross-range pairs listed in its
-    rows into ``cross_res``.  Phase 2 (threaded over the ranges): each range
-    adds the cross pairs' shares of its own bodies, in list order.  Every
+    rows, adding i's share and keeping the results in ``cross_res``.  Phase 2
+    (threaded over the ranges): each range adds the j shares of the cross
+    pairs of its own bodies, in list order.  Every
     body's sum is thus taken in a fixed order: the result is bit-identical
     whatever the number of threads.
     """
-    own_i, own_j, own_start, cross_i, cross_j, cross_i_start, cross_by_j, cross_j_start, cross_res = lists
+    (own_i, own_j, own_start, cross_i, cross_j, cross_i_start, cross_by_j, cross_j_start,
+     cross_res, cross_slot) = lists
     n = x.shape[0]
     nchunks = own_start.shape[0] - 1
     for c in prange(nchunks):
@@ -245,21 +246,32 @@ def compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D, zero=True):
         bj = np.empty(BLK, np.int32)
         _pairs_in_blocks(x, v, w, radius, own_i, own_j, own_start[c], own_start[c + 1],
                          lx, ly, p, F, T, D, buf, bi, bj)
-        for k0 in range(cross_i_start[c], cross_i_start[c + 1], BLK):
-            k1 = min(k0 + BLK, cross_i_start[c + 1])
-            for k in range(k0, k1):
-                _gather(buf, k - k0, x, v, w, radius, cross_i[k], cross_j[k], lx, ly)
-            _pair_block(buf, p)
-            for k in range(k0, k1):
-                for m in range(NRES):
-                    cross_res[k, m] = buf[(NIN + m) * BLK + k - k0]
+        # cross pairs with i here: i's share now, the results kept for j's range
+        # (cross_slot[k]: the row of pair k in cross_res, -1 if it does not overlap)
+        nb = 0
+        row = cross_i_start[c]
+        for k in range(cross_i_start[c], cross_i_start[c + 1]):
+            i = cross_i[k]
+            t = _gather(buf, nb, x, v, w, radius, i, cross_j[k], lx, ly)
+            bi[nb] = i
+            cross_slot[k] = row + nb if t else -1
+            nb += t
+            if nb == BLK or (k == cross_i_start[c + 1] - 1 and nb > 0):
+                _pair_block(buf, p)
+                res = buf[NIN * BLK:]
+                for kk in range(nb):
+                    _add_i(F, T, D, bi[kk], res, kk, BLK, 1)
+                    for m in range(NRES):
+                        cross_res[row + kk, m] = res[m * BLK + kk]
+                row += nb
+                nb = 0
     res = cross_res.ravel()
     for c in prange(nchunks):
-        for k in range(cross_i_start[c], cross_i_start[c + 1]):
-            _add_i(F, T, D, cross_i[k], res, k, 1, NRES)
         for q in range(cross_j_start[c], cross_j_start[c + 1]):
             k = cross_by_j[q]
-            _add_j(F, T, D, cross_j[k], res, k, 1, NRES)
+            slot = cross_slot[k]
+            if slot >= 0:
+                _add_j(F, T, D, cross_j[k], res, slot, 1, NRES)
 
 
 @njit(cache=True, error_model="numpy")

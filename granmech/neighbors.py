@@ -368,6 +368,7 @@ class NeighborList:
         self.cross_by_j = np.empty(0, np.int32)
         self.cross_j_start = np.zeros(self.nchunks + 1, np.int64)
         self.cross_res = np.empty((0, N_PAIR_RESULTS))
+        self.cross_slot = np.empty(0, np.int32)
         self.n_cross = 0
         self.count = np.zeros(len(radius), np.int32)
         self.index = np.empty(len(radius) * self.cap, np.int32)
@@ -437,6 +438,7 @@ class NeighborList:
             self.cross_j = np.empty(size, np.int32)
             self.cross_by_j = np.empty(size, np.int32)
             self.cross_res = np.empty((size, N_PAIR_RESULTS))
+            self.cross_slot = np.empty(size, np.int32)
         self.n_cross = _flatten_pairs(self.index, self.count, self.cap, self.nchunks, self.own_i,
                                       self.own_j, self.own_start, self.cross_i, self.cross_j,
                                       self.cross_i_start, self.cross_by_j, self.cross_j_start)
@@ -452,9 +454,12 @@ class NeighborList:
     def kernel_lists(self) -> tuple:
         """The pair lists as the force kernels take them: (own_i, own_j,
         own_start, cross_i, cross_j, cross_i_start, cross_by_j, cross_j_start,
-        cross_res); see :func:`_flatten_pairs`."""
+        cross_res, cross_slot); see :func:`_flatten_pairs`.  The last two are
+        work space of the force loop: the results of the overlapping cross
+        pairs and the row of each cross pair in them."""
         return (self.own_i, self.own_j, self.own_start, self.cross_i, self.cross_j,
-                self.cross_i_start, self.cross_by_j, self.cross_j_start, self.cross_res)
+                self.cross_i_start, self.cross_by_j, self.cross_j_start, self.cross_res,
+                self.cross_slot)
 
     def _build_large(self, x, radius):
         if len(self.large_ids) == 0:
