@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+import resource
 import time
 
 import numba
@@ -100,5 +101,7 @@ def run_bench(material: Material | None = None, phi: float = 0.267, side_R: floa
         "cross_chunk_pair_fraction": nl.stats.cross / max(nl.stats.pairs, 1),
         "target_build_s": t_build,
         "bytes_per_body": bytes_total / n_bodies,
+        # peak resident set of the whole process (Python, numba, the target builder included)
+        "peak_rss_bytes_per_body": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / n_bodies,
         "cpu_count": os.cpu_count(),
     }
