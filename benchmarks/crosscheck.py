@@ -33,9 +33,10 @@ for v < 2 v_stick, and 1e-12 s for v < 0.7 v_stick, where only "stuck" is
 compared.  ``--dt`` changes the base step.
 
 Sticking velocity.  granmech's :func:`granmech.collide.sticking_velocity`
-(its own default time step, geometric bisection to 1e-3) is compared with the
-LAMMPS bisection at dt = 3e-14 s (to 1e-6); the tolerance is the bisection
-tolerance of the granmech API plus 1e-4.
+and the LAMMPS bisection both run at dt = 3e-14 s; granmech bisects in
+[0.1, 1] m/s to hi/lo - 1 <= 1e-5 (LAMMPS to 1e-6), so the comparison is at
+1e-4 with 1e-5 to spare.  Both call a pair stuck once it is in contact with
+negative centre-of-mass energy.
 """
 
 from __future__ import annotations
@@ -96,10 +97,15 @@ def granmech_collide(gamma: float, A: float, v: float, dt: float) -> dict:
             "max_overlap": float(r["max_overlap"])}
 
 
+#: time step [s] and bisection tolerance of the granmech sticking velocity
+STICK_DT, STICK_RTOL = 3e-14, 1e-5
+
+
 def granmech_sticking(gamma: float, A: float):
     from granmech.collide import sticking_velocity
     from granmech.material import Material
-    return sticking_velocity(Material(gamma=gamma, A=A))
+    return sticking_velocity(Material(gamma=gamma, A=A), v_lo=0.1, v_hi=1.0, rel_tol=STICK_RTOL,
+                             dt=STICK_DT)
 
 
 # -------------------------------------------------------------------- check
@@ -149,8 +155,8 @@ def check_case(name: str, gamma: float, A: float, speeds, base_dt: float, sticki
         out["hertz_formula"] = {repr(v): p.hertz_time(v) for v in speeds}
     if sticking and gamma > 0:
         vg = granmech_sticking(gamma, A)
-        vl = lammps_run(gamma, A, 3e-14, [], sticking=True)["sticking_velocity"]
-        tol = 1e-3 + RTOL      # granmech's bisection tolerance + the acceptance
+        vl = lammps_run(gamma, A, STICK_DT, [], sticking=True)["sticking_velocity"]
+        tol = RTOL
         out["sticking"] = {"granmech": vg, "lammps": vl, "reference": v_stick_ref,
                            "d": rel(vg, vl) if vg else math.inf, "tol": tol}
         out["sticking"]["pass"] = bool(vg) and rel(vg, vl) <= tol

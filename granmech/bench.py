@@ -42,6 +42,46 @@ def bench_state(material: Material, phi: float = 0.267, side_R: float | None = N
     return state, t_build
 
 
+def kernel_times(sim: Simulation, reps: int = 20, groups: int = 5) -> dict:
+    """Median seconds per call of the three per-step kernels on the current state:
+    ``forces`` (the force loop), ``kick`` (the fused kick-kick-drift pass, run
+    with dt = 0 so that nothing moves) and ``list_build`` (one Verlet-list build).
+    The forces, the ledger and the lists are restored afterwards (the lists
+    rebuilt from their reference positions, as on a resume), so the run goes on
+    as if it had not been timed."""
+    from .integrator import _kick
+
+    s, nl, b = sim.state, sim.nlist, sim.state.box
+    saved = [a.copy() for a in (sim.F, sim.T, sim.D, sim.work, sim._acc, sim._dmax, sim._bad)]
+    x_ref = nl.x_ref.copy()
+    x_large = None if nl.x_large_build is None else nl.x_large_build.copy()
+    builds, large_builds = nl.stats.builds, nl.stats.large_builds
+
+    def med(fn, k):
+        fn()
+        out = []
+        for _ in range(groups):
+            t0 = time.perf_counter()
+            for _ in range(k):
+                fn()
+            out.append((time.perf_counter() - t0) / k)
+        return float(np.median(out))
+
+    t_force = med(sim.compute_forces, reps)
+    t_kick = med(lambda: _kick(s.x, s.v, s.omega, sim.F, sim.T, sim.D, sim.inv_m, sim.inv_I, 0.0,
+                               sim.gravity * 0.0, b.lx, b.ly, s.image, nl.x_ref, nl.small, sim._dmax,
+                               sim._bad, sim._acc, True), reps)
+    t_build = med(lambda: nl.build(s.x, s.radius), max(1, reps // 10))
+    for a, v in zip((sim.F, sim.T, sim.D, sim.work, sim._acc, sim._dmax, sim._bad), saved):
+        a[...] = v
+    # the lists as they were (built from the same positions: the same pairs in the same order)
+    nl.build(x_ref, s.radius)
+    if x_large is not None and len(nl.large_ids):
+        nl._build_large(x_large, s.radius)
+    nl.stats.builds, nl.stats.large_builds = builds, large_builds
+    return {"forces": t_force, "kick": t_kick, "list_build": t_build}
+
+
 def run_bench(material: Material | None = None, phi: float = 0.267, side_R: float | None = None,
               n: int | None = None, steps: int = 2000, warmup: int = 50, threads: int | None = None,
               dt: float | None = None, v: float = 30.0, seed: int = 1) -> dict:
@@ -61,22 +101,13 @@ def run_bench(material: Material | None = None, phi: float = 0.267, side_R: floa
     builds = sim.nlist.stats.builds - b0
     large_builds = sim.nlist.stats.large_builds - l0
 
-    # time split: the force kernel alone and the list build alone, on this state
+    times = kernel_times(sim, reps=max(5, min(50, steps // 40)))
+    shares = {"forces": times["forces"] * steps / wall,
+              "neighbours": times["list_build"] * builds / wall,
+              "integration": times["kick"] * steps / wall}
+    covered = sum(shares.values())
+    shares["other"] = max(0.0, 1.0 - covered)
     s, nl = sim.state, sim.nlist
-    reps = max(10, min(200, steps // 10))
-    F, T, D, work = sim.F.copy(), sim.T.copy(), sim.D.copy(), sim.work.copy()
-    t0 = time.perf_counter()
-    for _ in range(reps):
-        sim.compute_forces()
-    t_force = (time.perf_counter() - t0) / reps
-    sim.F[...], sim.T[...], sim.D[...], sim.work[...] = F, T, D, work
-    nb = 5
-    t0 = time.perf_counter()
-    for _ in range(nb):
-        nl.build(s.x, s.radius)
-    t_build_list = (time.perf_counter() - t0) / nb
-    t_forces = min(t_force * steps, wall)
-    t_neigh = min(t_build_list * builds, wall - t_forces)
     n_bodies = state.n
     arrays = [getattr(s, f) for f in ("x", "v", "omega", "radius", "mass", "inertia", "ids", "types", "image")]
     arrays += [sim.F, sim.T, sim.D, sim.inv_m, sim.inv_I, nl.index, nl.count, nl.x_ref, nl.small]
@@ -92,8 +123,12 @@ def run_bench(material: Material | None = None, phi: float = 0.267, side_R: floa
         "threads": numba.get_num_threads(),
         "wall_s": wall,
         "grain_steps_per_s": n_bodies * steps / wall,
-        "time_split": {"forces": t_forces / wall, "neighbours": t_neigh / wall,
-                       "integration": max(0.0, 1.0 - (t_forces + t_neigh) / wall)},
+        # shares of the timed wall time, from each kernel timed alone on the final
+        # state (medians); "other" = Python between compiled calls, the large
+        # bodies' lists; split_coverage > 1 means the kernels ran slower alone
+        "time_split": shares,
+        "split_coverage": covered,
+        "kernel_seconds": times,
         "list_builds": builds,
         "large_list_builds": large_builds,
         "steps_per_build": steps / builds if builds else math.inf,

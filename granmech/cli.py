@@ -179,7 +179,8 @@ def bench(n: Optional[int] = typer.Option(None, "--n", help="number of grains (s
                f"{res['grain_steps_per_s']:.3e} grain-steps/s")
     ts = res["time_split"]
     typer.echo(f"time split: forces {ts['forces']:.0%}, neighbours {ts['neighbours']:.0%}, "
-               f"integration {ts['integration']:.0%}; {res['list_builds']} list builds")
+               f"integration {ts['integration']:.0%}, other {ts['other']:.0%}; "
+               f"{res['list_builds']} list builds")
 
 
 @app.command()

@@ -4,8 +4,12 @@ A grain hits a grain (or the radius-3R projectile) at relative speed v, run with
 the full engine (:class:`granmech.integrator.Simulation`).  The contact time is
 measured from first touch to separation with linear interpolation of the
 overlap between steps; the normal coefficient of restitution is the ratio of
-the relative normal speeds after and before; the pair is "stuck" when it is
-still in contact after ``max(50 T_equ, 20 t_c)``.
+the relative normal speeds after and before.  The pair is "stuck" when, in
+contact, its energy in the centre-of-mass frame (kinetic, translational and
+rotational, plus elastic and adhesive) is negative: every channel only
+dissipates, and separated bodies have zero potential and non-negative kinetic
+energy, so it can never separate.  A pair still in contact after
+``max(50 T_equ, 20 t_c)`` is also reported stuck.
 """
 
 from __future__ import annotations
@@ -76,6 +80,18 @@ def collide(material: Material, v: float, impact_parameter: float = 0.0, project
         n = -d / dist  # from body 0 to body 1
         return state.radius.sum() - dist, n
 
+    def com_energy():
+        """Energy of the pair in its centre-of-mass frame [J]."""
+        m = state.mass
+        p = (m[:, None] * state.v).sum(axis=0)
+        ke = 0.5 * float(np.sum(m[:, None] * state.v**2)) - 0.5 * float(p @ p) / float(m.sum())
+        ke += 0.5 * float(np.sum(state.inertia[:, None] * state.omega**2))
+        el, ad = sim.potential_energy()
+        return ke + el + ad
+
+    # margin for the integrator's bounded energy error (O(dt^2)), far below any
+    # binding energy that keeps a pair together
+    e_margin = 1e-6 * material.E_break(R, r2)
     delta_prev, n_in = geometry()
     vn_in = float((state.v[1] - state.v[0]) @ n_in)
     t_prev = 0.0
@@ -94,6 +110,8 @@ def collide(material: Material, v: float, impact_parameter: float = 0.0, project
             if delta <= 0.0:
                 t_sep = t_prev + (t - t_prev) * delta_prev / (delta_prev - delta)
                 break
+            if steps % 16 == 0 and com_energy() < -e_margin:
+                break  # bound: it can never separate
         delta_prev, t_prev = delta, t
     if t_touch is None:
         raise RuntimeError("the bodies never touched: increase the run length")
@@ -123,19 +141,25 @@ def collide(material: Material, v: float, impact_parameter: float = 0.0, project
 
 
 def sticking_velocity(material: Material, projectile: bool = False, v_lo: float = 1e-4,
-                      v_hi: float = 30.0, rel_tol: float = 1e-3) -> float | None:
-    """Largest head-on speed [m/s] at which the pair sticks (bisection in log v).
+                      v_hi: float = 30.0, rel_tol: float = 1e-3, dt: float | None = None) -> float | None:
+    """Largest head-on speed [m/s] at which the pair sticks (bisection in log v
+    until hi/lo - 1 <= ``rel_tol``; the midpoint is returned).
 
-    None when it does not stick even at ``v_lo``; ``v_hi`` when it sticks at ``v_hi``.
+    ``dt`` [s] is passed to :func:`collide` (default: its own per speed).  None
+    when the pair does not stick even at ``v_lo``; ``v_hi`` when it sticks at ``v_hi``.
     """
-    if not collide(material, v_lo, projectile=projectile)["stuck"]:
+    if not (0.0 < rel_tol < 1.0):
+        raise ParameterError(f"rel_tol must lie in (0, 1) (a relative tolerance), got {rel_tol!r}")
+    if not (0.0 < v_lo < v_hi):
+        raise ParameterError(f"need 0 < v_lo < v_hi (m/s), got v_lo={v_lo!r}, v_hi={v_hi!r}")
+    if not collide(material, v_lo, projectile=projectile, dt=dt)["stuck"]:
         return None
-    if collide(material, v_hi, projectile=projectile)["stuck"]:
+    if collide(material, v_hi, projectile=projectile, dt=dt)["stuck"]:
         return v_hi
     lo, hi = v_lo, v_hi
     while hi / lo - 1.0 > rel_tol:
         mid = math.sqrt(lo * hi)
-        if collide(material, mid, projectile=projectile)["stuck"]:
+        if collide(material, mid, projectile=projectile, dt=dt)["stuck"]:
             lo = mid
         else:
             hi = mid

@@ -6,17 +6,19 @@ large bodies' (the projectile's) own candidate lists.
   folded (cell index modulo n_z): the open box may stretch as grains fly off,
   and folding keeps the grid small while the distance test removes false
   candidates.
-* The Verlet list is a *half* list (each pair once) in fixed-width rows
-  (``index`` (N*cap,) int32, ``count`` (N,) int32; row i is
-  ``index[i*cap : i*cap + count[i]]``), split for the threaded force loop:
-  the bodies are cut into ``nchunks`` equal index ranges; a row keeps the
-  partners of its own chunk, and the pairs that reach into a later chunk go to
-  a separate *cross* list (``cross_i``, ``cross_j``).  Each chunk then writes
-  only to its own bodies (no atomics); the cross pairs are evaluated in
-  parallel and added in a fixed order.  The result does not depend on the
-  number of threads.  The bodies are kept sorted by cell (see
-  :meth:`NeighborList.spatial_order`), so that few pairs cross chunks.  A row
-  that would overflow grows all rows and the build is repeated.
+* The Verlet list is a *half* list (each pair once), built in fixed-width
+  rows (``index`` (N*cap,) int32, ``count`` (N,) int32; row i is
+  ``index[i*cap : i*cap + count[i]]``) and then flattened for the threaded
+  force loop: the bodies are cut into ``nchunks`` equal index ranges; the
+  pairs with both bodies in range c form its *own* list (``own_i``, ``own_j``
+  from ``own_start[c]``), the others the *cross* list (``cross_i``,
+  ``cross_j``, grouped by the range of i, and indexed by the range of j in
+  ``cross_by_j``).  Each range then writes only to its own bodies (no
+  atomics), in a fixed order: the result does not depend on the number of
+  threads.  The bodies are kept in Morton order of their cells (see
+  :meth:`NeighborList.spatial_order`), so that ranges are compact and few
+  pairs cross them.  A row that would overflow grows all rows and the build
+  is repeated.
 * A large body (radius > ``small_radius``, e.g. the radius-3R projectile)
   is kept out of the grid so that it does not force coarse cells on everyone;
   its candidates are the small bodies within r_big + r_small + skin_large of its

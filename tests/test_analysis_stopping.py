@@ -236,6 +236,27 @@ def test_window_start_after_surface_and_not_computed():
     assert s.results()["poncelet_alpha"] is None and "window" in s.reasons["poncelet_alpha"]
 
 
+def test_constant_force_is_alpha_zero():
+    """A constant resisting force (alpha = 0: v falls linearly) lies inside the fit range."""
+    t = np.linspace(0, 10e-6, 2001)
+    v = V0 * (1.0 - t / 12e-6)
+    z = Z_S - np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
+    r = Stopping(M_P, R, R_P, Z_S, window=(0.0, 8e-6)).compute(t, z, v).results()
+    assert r["poncelet_alpha"] == pytest.approx(0.0, abs=0.01)
+    assert r["poncelet_f"] == pytest.approx(M_P * V0 / 12e-6, rel=0.01)
+
+
+def test_fit_on_the_alpha_bound_is_refused():
+    """A deceleration that grows as the speed falls faster than any |v|^alpha with
+    alpha >= -2 (v = v0 (1 - (t/T)^6)) is no drag law: no alpha, with a reason."""
+    t = np.linspace(0, 10e-6, 2001)
+    v = V0 * (1.0 - (t / 11e-6) ** 6)
+    z = Z_S - np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
+    s = Stopping(M_P, R, R_P, Z_S, window=(0.0, 10e-6)).compute(t, z, v)
+    assert s.results()["poncelet_alpha"] is None
+    assert "bound" in s.reasons["poncelet_alpha"]
+
+
 def test_study_fits():
     v = np.array([5.0, 10.0, 20.0, 30.0])
     D = 3.0 + 2.0 * np.log(v)

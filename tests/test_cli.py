@@ -265,6 +265,8 @@ def test_bench_json():
     d = out_json(invoke("bench", "--n", "300", "--steps", "20", "--json"))
     assert d["grain_steps_per_s"] > 0
     assert d["steps"] == 20
+    assert set(d["time_split"]) == {"forces", "neighbours", "integration", "other"}
+    assert all(d["kernel_seconds"][k] > 0 for k in ("forces", "kick", "list_build"))
 
 
 def test_installed_script_materials():

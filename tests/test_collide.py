@@ -149,6 +149,35 @@ def test_sticking_is_energetic():
     assert r["restitution"] == approx(1.0, abs=2 * f_adh(rr) * r["dt"] / (mu * 0.01))
 
 
+def test_stuck_decided_by_negative_energy():
+    """A slow pair is called stuck as soon as its centre-of-mass energy is negative
+    (it can never pay the work to separate), long before the time limit; the
+    incoming kinetic energy at 0.01 m/s is far below the work the first
+    contact dissipates."""
+    r = collide(MAT, 0.01)
+    assert r["stuck"]
+    tc = MAT.hertz_contact_time(0.01, R0, R0, M1, M1)
+    teq = MAT.contact_period_equ(R0, R0, M1, M1)
+    t_limit = max(50 * teq, 20 * tc)
+    assert r["steps"] * r["dt"] < 0.2 * t_limit
+    # (that such a pair indeed stays together for 50 T_equ: test_stuck_pair_relaxes_to_delta_equ)
+
+
+def test_sticking_velocity_brackets_collisions():
+    """The returned speed sticks just below and rebounds just above (within rel_tol)."""
+    from granmech.collide import sticking_velocity
+    v = sticking_velocity(MAT, v_lo=0.1, v_hi=1.0, rel_tol=1e-2)
+    assert collide(MAT, v * 0.985)["stuck"]
+    assert not collide(MAT, v * 1.015)["stuck"]
+
+
+@pytest.mark.parametrize("kw", [{"rel_tol": 0.0}, {"rel_tol": 2.0}, {"v_lo": 0.5, "v_hi": 0.2}])
+def test_sticking_velocity_bad_arguments_refused(kw):
+    from granmech.collide import sticking_velocity
+    with pytest.raises(ParameterError):
+        sticking_velocity(MAT, **kw)
+
+
 def test_stuck_pair_relaxes_to_delta_equ():
     """Two grains meeting at 0.02 m/s with the default material stick; after long damping
     (50 T_equ; amplitude decay time 3 mu/(k A) = 2.5 T_equ) the overlap is delta_equ within 1 %

@@ -215,3 +215,58 @@ def test_box_too_small_is_refused():
         NeighborList(np.full(3, R), Box(lx=3 * R, ly=10 * R, zlo=0, zhi=10 * R), 0.15 * R)
     with pytest.raises(ValueError):
         NeighborList(np.full(3, R), Box(lx=10 * R, ly=10 * R, zlo=0, zhi=10 * R), 0.0)
+
+
+# ------------------------------------------------------------------ the flat lists
+def test_flat_lists_split_by_body_range():
+    """Own pairs lie inside their range; every cross pair crosses ranges, is
+    grouped by the range of i, and is listed exactly once, in increasing order,
+    under the range of j."""
+    rng = np.random.default_rng(7)
+    box = Box(lx=30 * R0, ly=30 * R0, zlo=0.0, zhi=30 * R0)
+    x = rng.uniform(0, 30 * R0, (3000, 3))
+    radius = np.full(len(x), R0)
+    nl = NeighborList(radius, box, skin=0.3 * R0, nchunks=7)
+    nl.build(x, radius)
+    n, nc = len(x), nl.nchunks
+    bounds = [c * n // nc for c in range(nc + 1)]
+    rng_of = np.searchsorted(bounds, np.arange(n), side="right") - 1
+    for c in range(nc):
+        i = nl.own_i[nl.own_start[c]:nl.own_start[c + 1]]
+        j = nl.own_j[nl.own_start[c]:nl.own_start[c + 1]]
+        assert np.all(rng_of[i] == c) and np.all(rng_of[j] == c)
+    m = nl.n_cross
+    ci, cj = nl.cross_i[:m], nl.cross_j[:m]
+    assert m > 100 and np.all(rng_of[ci] != rng_of[cj])
+    for c in range(nc):
+        assert np.all(rng_of[ci[nl.cross_i_start[c]:nl.cross_i_start[c + 1]]] == c)
+    seen = []
+    for c in range(nc):
+        ks = nl.cross_by_j[nl.cross_j_start[c]:nl.cross_j_start[c + 1]]
+        assert np.all(np.diff(ks) > 0) and np.all(rng_of[cj[ks]] == c)
+        seen.extend(ks.tolist())
+    assert sorted(seen) == list(range(m))
+
+
+def test_spatial_order_is_a_morton_curve_of_the_cells():
+    """spatial_order sorts the grains by the bit-interleaved (Z-curve) code of
+    their cell coordinates, computed here independently; large bodies last."""
+    rng = np.random.default_rng(3)
+    box = Box(lx=24 * R0, ly=24 * R0, zlo=0.0, zhi=24 * R0)
+    x = rng.uniform(0, 24 * R0, (800, 3))
+    radius = np.full(len(x), R0)
+    radius[5] = 3 * R0
+    nl = NeighborList(radius, box, skin=0.15 * R0)
+    perm = nl.spatial_order(x)
+    assert sorted(perm.tolist()) == list(range(len(x))) and perm[-1] == 5
+    _, _, _, _, cxyz = nl.bin(x)
+
+    def code(c):
+        out = 0
+        for bit in range(10):
+            for ax in range(3):
+                out |= ((int(c[ax]) >> bit) & 1) << (3 * bit + ax)
+        return out
+
+    codes = [code(cxyz[i]) for i in perm[:-1]]
+    assert codes == sorted(codes)

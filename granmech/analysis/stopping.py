@@ -126,6 +126,9 @@ from .figures import COLORS, US, new_figure, note
 
 WINDOW_STARTS = ("surface", "contact", "peak_deceleration")
 
+#: the range of the free drag exponent (alpha = 0 is a constant force, inside it); a
+#: fit that ends on a bound is refused: the window then holds no drag law
+ALPHA_BOUNDS = (-2.0, 6.0)
 #: the fit uses at most this many samples of the window (evenly strided; the
 #: correlation correction of the errors makes the result independent of it)
 MAX_FIT_SAMPLES = 20000
@@ -479,7 +482,8 @@ class Stopping(Analysis):
         for a0 in (2.0, 1.0, 3.0):  # a few starts; keep the best (the problem is small)
             try:
                 popt, pcov = curve_fit(_log_model, s, y, p0=[0.0, a0, math.log(k0)],
-                                       bounds=([-2.0, 0.0, -30.0], [2.0, 6.0, 30.0]), maxfev=20000)
+                                       bounds=([-2.0, ALPHA_BOUNDS[0], -30.0], [2.0, ALPHA_BOUNDS[1], 30.0]),
+                                       maxfev=20000)
             except (RuntimeError, ValueError):
                 continue
             sse = float(np.sum((y - _log_model(s, *popt)) ** 2))
@@ -489,6 +493,10 @@ class Stopping(Analysis):
             raise RuntimeError("curve_fit did not converge")
         _, popt, pcov = best
         lw, alpha, lnk = (float(x) for x in popt)
+        for bound in ALPHA_BOUNDS:
+            if abs(alpha - bound) < 1e-3:
+                raise ValueError(f"the free exponent alpha ran into its bound {bound:g}: the window "
+                                 f"holds no drag law F = -f |v|^alpha")
         res = y - _log_model(s, *popt)
         tau_int = _autocorr_time(res)
         pcov = pcov * tau_int

@@ -1,0 +1,128 @@
+"""The threaded, blocked force loop equals the pair law summed pair by pair.
+
+The engine evaluates overlapping pairs in SIMD blocks, split into body ranges
+and cross-range pairs, with the large body on its own list.  The reference
+here knows none of that: it finds every overlapping pair by brute force
+(minimum image) and adds :func:`granmech.contact.pair_interaction` to both
+bodies in plain Python.  Forces, torques and the 15 dissipative components
+per body must agree to round-off.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import pytest
+
+from conftest import R0
+from granmech.contact import pair_interaction
+from granmech.integrator import Simulation
+from granmech.material import Material
+from granmech.neighbors import brute_force_pairs
+from granmech.state import PROJECTILE, Box, State
+
+MAT = Material()
+
+
+def _packing(seed: int) -> State:
+    """~870 grains on a jittered cubic lattice of spacing ~2R (many overlaps,
+    a periodic box), random velocities and spins, a 3R projectile pressed
+    into the top layer."""
+    rng = np.random.default_rng(seed)
+    a = 2.0 * R0 * 0.9995
+    nx, ny, nz = 12, 12, 7
+    g = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"), -1)
+    x = (g.reshape(-1, 3) + 0.5) * a + rng.uniform(-0.02, 0.02, (nx * ny * nz, 3)) * R0
+    keep = rng.random(len(x)) < 0.85
+    x = x[keep]
+    box = Box(lx=nx * a, ly=ny * a, zlo=0.0, zhi=(nz + 8) * a)
+    cx, cy = (nx // 2 + 0.5) * a, (ny // 2 + 0.5) * a
+    column = np.hypot(x[:, 0] - cx, x[:, 1] - cy) < 0.5 * R0
+    xp = np.array([[cx, cy, x[column, 2].max() + 4.0 * R0 - 0.05 * R0]])
+    x = np.vstack([x, xp])
+    radius = np.full(len(x), R0)
+    radius[-1] = 3.0 * R0
+    types = np.ones(len(x), np.int32)
+    types[-1] = PROJECTILE
+    st = State.from_positions(x, box, MAT, radius=radius, types=types)
+    st.v[:] = rng.normal(0.0, 0.05, st.v.shape)
+    st.omega[:] = rng.normal(0.0, 0.05 / R0, st.omega.shape)
+    st.v[-1] = [0.3, -0.2, -5.0]
+    return st
+
+
+def _reference(st: State, p: np.ndarray):
+    """F, T, D by brute force, in the layout of the integrator (see _add_i)."""
+    n = st.n
+    F = np.zeros((n, 3))
+    T = np.zeros((n, 3))
+    D = np.zeros((n, 15))
+    pairs = brute_force_pairs(st.x, st.radius, st.box, 0.0)
+    lx, ly = st.box.lx, st.box.ly
+    for i, j in pairs:
+        d = st.x[i] - st.x[j]
+        d[0] -= lx * np.round(d[0] / lx)
+        d[1] -= ly * np.round(d[1] / ly)
+        r = pair_interaction(d[0], d[1], d[2], *st.v[i], *st.v[j], *st.omega[i], *st.omega[j],
+                             st.radius[i], st.radius[j], p)
+        r = np.array(r)
+        F[i] += r[0:3]
+        F[j] -= r[0:3]
+        T[i] += r[3:6]
+        T[j] += r[6:9]
+        D[i, 0:3] += r[13:16]
+        D[j, 0:3] -= r[13:16]
+        D[i, 3:6] += r[16:19]
+        D[j, 3:6] -= r[16:19]
+        D[i, 6:9] += r[19:22]
+        D[j, 6:9] += r[22:25]
+        D[i, 9:12] += r[25:28]
+        D[j, 9:12] -= r[25:28]
+        D[i, 12:15] += r[28:31]
+        D[j, 12:15] -= r[28:31]
+    return F, T, D, len(pairs)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_force_loop_equals_pairwise_sum(seed):
+    st = _packing(seed)
+    sim = Simulation(st, MAT)   # builds the lists (and reorders the bodies) and computes forces
+    nl = sim.nlist
+    assert nl.n_cross > 50 and len(nl.large_ids) == 1      # every path of the loop is used
+    F, T, D, npairs = _reference(sim.state, sim.params)
+    assert npairs > st.n                                    # a connected packing
+    touching_large = int(np.sum(sim.contact_counts()[sim.state.types == PROJECTILE]))
+    assert touching_large >= 1
+    for got, want in ((sim.F, F), (sim.T, T), (sim.D, D)):
+        scale = np.abs(want).max()
+        assert np.abs(got - want).max() <= 1e-12 * scale
+
+
+def test_force_loop_thread_count_independent():
+    st = _packing(2)
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        a = Simulation(st, MAT)
+        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        b = Simulation(_packing(2), MAT)
+    finally:
+        numba.set_num_threads(before)
+    assert np.array_equal(a.F, b.F) and np.array_equal(a.T, b.T) and np.array_equal(a.D, b.D)
+
+
+def test_kernel_timing_leaves_the_run_unchanged():
+    """bench.kernel_times runs the kernels on a live simulation: afterwards the
+    run continues exactly as one that was never timed."""
+    from granmech.bench import kernel_times
+    a = Simulation(_packing(3), MAT)
+    b = Simulation(_packing(3), MAT)
+    a.run(30)
+    b.run(30)
+    kernel_times(a, reps=2, groups=2)
+    a.run(300)
+    b.run(300)
+    assert a.nlist.stats.builds == b.nlist.stats.builds > 2
+    for name in ("x", "v", "omega"):
+        assert np.array_equal(getattr(a.state, name), getattr(b.state, name))
+    assert np.array_equal(a.work_done(), b.work_done())
