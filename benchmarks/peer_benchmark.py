@@ -115,9 +115,13 @@ def main(argv=None) -> int:
     ap.add_argument("--idle-wait", type=float, default=60.0,
                     help="seconds to wait for an idle machine before refusing (or --force)")
     ap.add_argument("--skip-granmech", action="store_true")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="rounds of (granmech, LAMMPS), alternating; the median ratio is reported")
     ap.add_argument("--workdir", default=os.path.join(HERE, "_lammps_runs", "peer"))
     ap.add_argument("--json")
     a = ap.parse_args(argv)
+    if a.repeat < 1:
+        ap.error("--repeat must be >= 1")
     side = a.side if (a.side is not None or a.n is not None) else 93.0
 
     mat, state, t_build = build_workload(a.phi, side, a.n, a.v, a.seed)
@@ -126,28 +130,51 @@ def main(argv=None) -> int:
     out = {"phi": a.phi, "side_R": side, "n": a.n, "steps": a.steps, "dt": a.dt,
            "bodies": int(state.n), "cpu_count": os.cpu_count()}
 
+    rounds = []
+    for k in range(a.repeat):
+        rnd = {}
+        if not a.skip_granmech:
+            rnd["granmech_idle"] = wait_idle(a.max_busy, a.force, a.idle_wait)
+            g = run_granmech(mat, a.phi, side, a.n, a.steps, a.dt, a.threads, a.v, a.seed)
+            rnd["granmech"] = g
+            print(f"[{k + 1}/{a.repeat}] granmech ({g.get('threads')} threads): "
+                  f"{g['grain_steps_per_s']:.3e} grain-steps/s; "
+                  + ", ".join(f"{key} {100 * val:.1f}%" for key, val in g.get("time_split", {}).items()))
+        arr = state_arrays(state)
+        rnd["lammps_idle"] = wait_idle(a.max_busy, a.force, a.idle_wait)
+        lm = lammps_deck.run_lammps(**arr, steps=a.steps, workdir=a.workdir,
+                                    mat=lammps_deck.material_from_granmech(mat),
+                                    np_ranks=a.np_ranks, dt=a.dt, neighbor_style=a.neighbor,
+                                    processors=a.processors)
+        rnd["lammps"] = lm
+        print(f"[{k + 1}/{a.repeat}] LAMMPS ({lm['procs']} MPI ranks): "
+              f"{lm['grain_steps_per_s']:.3e} grain-steps/s; "
+              + ", ".join(f"{key} {val['percent']:.1f}%" for key, val in lm["time_split"].items()))
+        if "granmech" in rnd:
+            rnd["ratio"] = rnd["granmech"]["grain_steps_per_s"] / lm["grain_steps_per_s"]
+            print(f"[{k + 1}/{a.repeat}] ratio granmech / LAMMPS = {rnd['ratio']:.2f}")
+        rounds.append(rnd)
+    # the machine's speed drifts (other tenants): runs alternate, and the round
+    # with the median ratio is reported, with the spread of all rounds
     if not a.skip_granmech:
-        out["granmech_idle"] = wait_idle(a.max_busy, a.force, a.idle_wait)
-        g = run_granmech(mat, a.phi, side, a.n, a.steps, a.dt, a.threads, a.v, a.seed)
-        out["granmech"] = g
-        print(f"granmech ({g.get('threads')} threads): {g['grain_steps_per_s']:.3e} grain-steps/s; "
-              + ", ".join(f"{k} {100 * v:.1f}%" for k, v in g.get("time_split", {}).items()))
-
-    arr = state_arrays(state)
-    out["lammps_idle"] = wait_idle(a.max_busy, a.force, a.idle_wait)
-    lm = lammps_deck.run_lammps(**arr, steps=a.steps, workdir=a.workdir,
-                                mat=lammps_deck.material_from_granmech(mat),
-                                np_ranks=a.np_ranks, dt=a.dt, neighbor_style=a.neighbor,
-                                processors=a.processors)
-    out["lammps"] = lm
-    print(f"LAMMPS ({lm['procs']} MPI ranks): {lm['grain_steps_per_s']:.3e} grain-steps/s; "
-          + ", ".join(f"{k} {v['percent']:.1f}%" for k, v in lm["time_split"].items()))
-    if "granmech" in out:
-        ratio = out["granmech"]["grain_steps_per_s"] / lm["grain_steps_per_s"]
-        out["ratio_granmech_over_lammps"] = ratio
-        print(f"ratio granmech / LAMMPS = {ratio:.2f}")
-    out["machine_busy"] = any(out.get(k, {}).get("machine_busy", False)
-                              for k in ("granmech_idle", "lammps_idle"))
+        order = sorted(range(len(rounds)), key=lambda i: rounds[i]["ratio"])
+        med = rounds[order[len(order) // 2]]
+        ratios = [r["ratio"] for r in rounds]
+        out["ratio_granmech_over_lammps"] = med["ratio"]
+        out["ratio_min"], out["ratio_max"] = min(ratios), max(ratios)
+    else:
+        med = rounds[-1]
+    out.update({key: med[key] for key in ("granmech_idle", "granmech", "lammps_idle", "lammps") if key in med})
+    out["rounds"] = [{"granmech_grain_steps_per_s": r.get("granmech", {}).get("grain_steps_per_s"),
+                      "lammps_grain_steps_per_s": r["lammps"]["grain_steps_per_s"],
+                      "lammps_cpu_use_percent": r["lammps"].get("cpu_use_percent"),
+                      "ratio": r.get("ratio")} for r in rounds]
+    lm = out["lammps"]
+    if len(rounds) > 1 and not a.skip_granmech:
+        print(f"median ratio granmech / LAMMPS = {out['ratio_granmech_over_lammps']:.2f} "
+              f"(rounds: {', '.join(f'{x:.2f}' for x in ratios)})")
+    out["machine_busy"] = any(r.get(k, {}).get("machine_busy", False)
+                              for r in rounds for k in ("granmech_idle", "lammps_idle"))
     # LAMMPS reports its own CPU use per rank; well below 100 % means it was disturbed
     cpu = lm.get("cpu_use_percent")
     out["lammps_disturbed"] = cpu is not None and cpu < 90.0
