@@ -191,6 +191,21 @@ def _flush(buf, bi, bj, nb, p, F, T, D):
 
 
 @njit(cache=True, inline="always")
+def _push(buf, bi, bj, nb, x, v, w, radius, i, j, lx, ly, p, F, T, D):
+    """Gather pair (i, j) into column nb of the block; the new fill: nb + 1 if
+    the bodies overlap, else nb (the column is overwritten next, no branch).
+    A full block is evaluated and added (fill 0)."""
+    t = _gather(buf, nb, x, v, w, radius, i, j, lx, ly)
+    bi[nb] = i
+    bj[nb] = j
+    nb += t
+    if nb == BLK:
+        _flush(buf, bi, bj, nb, p, F, T, D)
+        return 0
+    return nb
+
+
+@njit(cache=True, inline="always")
 def _pairs_in_blocks(x, v, w, radius, pi, pj, k0, k1, lx, ly, p, F, T, D, buf, bi, bj):
     """Add the pairs (pi[k], pj[k]), k0 <= k < k1, that overlap to both bodies.
 
@@ -200,15 +215,7 @@ def _pairs_in_blocks(x, v, w, radius, pi, pj, k0, k1, lx, ly, p, F, T, D, buf, b
     of BLK overlapping pairs are evaluated in SIMD lanes and added in order."""
     nb = 0
     for k in range(k0, k1):
-        i = pi[k]
-        j = pj[k]
-        t = _gather(buf, nb, x, v, w, radius, i, j, lx, ly)
-        bi[nb] = i
-        bj[nb] = j
-        nb += t
-        if nb == BLK:
-            _flush(buf, bi, bj, nb, p, F, T, D)
-            nb = 0
+        nb = _push(buf, bi, bj, nb, x, v, w, radius, pi[k], pj[k], lx, ly, p, F, T, D)
     if nb > 0:
         _flush(buf, bi, bj, nb, p, F, T, D)
 
@@ -284,14 +291,7 @@ def add_large_forces(x, v, w, radius, large_ids, large_start, large_index, lx, l
     for b in range(large_ids.shape[0]):
         i = large_ids[b]
         for q in range(large_start[b], large_start[b + 1]):
-            j = large_index[q]
-            t = _gather(buf, nb, x, v, w, radius, i, j, lx, ly)
-            bi[nb] = i
-            bj[nb] = j
-            nb += t
-            if nb == BLK:
-                _flush(buf, bi, bj, nb, p, F, T, D)
-                nb = 0
+            nb = _push(buf, bi, bj, nb, x, v, w, radius, i, large_index[q], lx, ly, p, F, T, D)
     if nb > 0:
         _flush(buf, bi, bj, nb, p, F, T, D)
 

@@ -194,6 +194,17 @@ def _verlet_rows(x, radius, skin, lx, ly, nx, ny, nz, cell_start, cell_items, ce
         count[i] = cnt
 
 
+@njit(cache=True, inline="always")
+def _range_of(j, n, nchunks):
+    """The body range c with c n/nchunks <= j < (c+1) n/nchunks (integer division)."""
+    c = (j * nchunks) // n
+    while j >= (c + 1) * n // nchunks:
+        c += 1
+    while j < c * n // nchunks:
+        c -= 1
+    return c
+
+
 @njit(cache=True)
 def _flatten_pairs(index, count, cap, nchunks, own_i, own_j, own_start, cross_i, cross_j,
                    cross_i_start, cross_by_j, cross_j_start):
@@ -230,21 +241,12 @@ def _flatten_pairs(index, count, cap, nchunks, own_i, own_j, own_start, cross_i,
     # counting sort of the cross pairs by the range of j (stable)
     cross_j_start[:] = 0
     for k in range(m):
-        c = (cross_j[k] * nchunks) // n
-        while cross_j[k] >= (c + 1) * n // nchunks:
-            c += 1
-        while cross_j[k] < c * n // nchunks:
-            c -= 1
-        cross_j_start[c + 1] += 1
+        cross_j_start[_range_of(cross_j[k], n, nchunks) + 1] += 1
     for c in range(nchunks):
         cross_j_start[c + 1] += cross_j_start[c]
     fill = cross_j_start[:nchunks].copy()
     for k in range(m):
-        c = (cross_j[k] * nchunks) // n
-        while cross_j[k] >= (c + 1) * n // nchunks:
-            c += 1
-        while cross_j[k] < c * n // nchunks:
-            c -= 1
+        c = _range_of(cross_j[k], n, nchunks)
         cross_by_j[fill[c]] = k
         fill[c] += 1
     return m
