@@ -78,13 +78,13 @@ def build_workload(phi: float, side_R: float | None, n: int | None, v: float, se
 
 
 def run_granmech(mat, phi: float, side_R: float | None, n: int | None, steps: int, dt: float,
-                 threads: int | None, v: float, seed: int) -> dict:
+                 threads: int | None, v: float, seed: int, ledger: bool = True) -> dict:
     """HOOK: granmech's own benchmark on the same workload (same builder, same seed).
 
     Uses ``granmech.bench.run_bench``; it rebuilds the identical target from the seed."""
     from granmech.bench import run_bench
     r = run_bench(mat, phi=phi, side_R=side_R, n=n, steps=steps, threads=threads, dt=dt, v=v,
-                  seed=seed)
+                  seed=seed, ledger=ledger)
     return r
 
 
@@ -115,6 +115,8 @@ def main(argv=None) -> int:
     ap.add_argument("--idle-wait", type=float, default=60.0,
                     help="seconds to wait for an idle machine before refusing (or --force)")
     ap.add_argument("--skip-granmech", action="store_true")
+    ap.add_argument("--ledger", choices=("on", "off", "both"), default="on",
+                    help="granmech with its energy ledger (the default), without, or both each round")
     ap.add_argument("--repeat", type=int, default=1,
                     help="rounds of (granmech, LAMMPS), alternating; the median ratio is reported")
     ap.add_argument("--workdir", default=os.path.join(HERE, "_lammps_runs", "peer"))
@@ -135,11 +137,18 @@ def main(argv=None) -> int:
         rnd = {}
         if not a.skip_granmech:
             rnd["granmech_idle"] = wait_idle(a.max_busy, a.force, a.idle_wait)
-            g = run_granmech(mat, a.phi, side, a.n, a.steps, a.dt, a.threads, a.v, a.seed)
+            g = run_granmech(mat, a.phi, side, a.n, a.steps, a.dt, a.threads, a.v, a.seed,
+                             ledger=a.ledger != "off")
             rnd["granmech"] = g
-            print(f"[{k + 1}/{a.repeat}] granmech ({g.get('threads')} threads): "
-                  f"{g['grain_steps_per_s']:.3e} grain-steps/s; "
+            print(f"[{k + 1}/{a.repeat}] granmech ({g.get('threads')} threads, ledger "
+                  f"{'on' if g['ledger'] else 'off'}): {g['grain_steps_per_s']:.3e} grain-steps/s; "
                   + ", ".join(f"{key} {100 * val:.1f}%" for key, val in g.get("time_split", {}).items()))
+            if a.ledger == "both":
+                g0 = run_granmech(mat, a.phi, side, a.n, a.steps, a.dt, a.threads, a.v, a.seed,
+                                  ledger=False)
+                rnd["granmech_no_ledger"] = g0
+                print(f"[{k + 1}/{a.repeat}] granmech ({g0.get('threads')} threads, ledger off): "
+                      f"{g0['grain_steps_per_s']:.3e} grain-steps/s")
         arr = state_arrays(state)
         rnd["lammps_idle"] = wait_idle(a.max_busy, a.force, a.idle_wait)
         lm = lammps_deck.run_lammps(**arr, steps=a.steps, workdir=a.workdir,
@@ -153,6 +162,10 @@ def main(argv=None) -> int:
         if "granmech" in rnd:
             rnd["ratio"] = rnd["granmech"]["grain_steps_per_s"] / lm["grain_steps_per_s"]
             print(f"[{k + 1}/{a.repeat}] ratio granmech / LAMMPS = {rnd['ratio']:.2f}")
+        if "granmech_no_ledger" in rnd:
+            rnd["ratio_no_ledger"] = rnd["granmech_no_ledger"]["grain_steps_per_s"] / lm["grain_steps_per_s"]
+            print(f"[{k + 1}/{a.repeat}] ratio granmech without ledger / LAMMPS = "
+                  f"{rnd['ratio_no_ledger']:.2f}")
         rounds.append(rnd)
     # the machine's speed drifts (other tenants): runs alternate, and the round
     # with the median ratio is reported, with the spread of all rounds
@@ -165,7 +178,13 @@ def main(argv=None) -> int:
     else:
         med = rounds[-1]
     out.update({key: med[key] for key in ("granmech_idle", "granmech", "lammps_idle", "lammps") if key in med})
+    if a.ledger == "both":
+        r0 = sorted(r["ratio_no_ledger"] for r in rounds)
+        out["ratio_no_ledger_median"] = r0[len(r0) // 2]
     out["rounds"] = [{"granmech_grain_steps_per_s": r.get("granmech", {}).get("grain_steps_per_s"),
+                      "granmech_no_ledger_grain_steps_per_s":
+                          r.get("granmech_no_ledger", {}).get("grain_steps_per_s"),
+                      "ratio_no_ledger": r.get("ratio_no_ledger"),
                       "lammps_grain_steps_per_s": r["lammps"]["grain_steps_per_s"],
                       "lammps_cpu_use_percent": r["lammps"].get("cpu_use_percent"),
                       "ratio": r.get("ratio")} for r in rounds]
@@ -173,6 +192,8 @@ def main(argv=None) -> int:
     if len(rounds) > 1 and not a.skip_granmech:
         print(f"median ratio granmech / LAMMPS = {out['ratio_granmech_over_lammps']:.2f} "
               f"(rounds: {', '.join(f'{x:.2f}' for x in ratios)})")
+    if "ratio_no_ledger_median" in out:
+        print(f"median ratio granmech without ledger / LAMMPS = {out['ratio_no_ledger_median']:.2f}")
     out["machine_busy"] = any(r.get(k, {}).get("machine_busy", False)
                               for r in rounds for k in ("granmech_idle", "lammps_idle"))
     # LAMMPS reports its own CPU use per rank; well below 100 % means it was disturbed

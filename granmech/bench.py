@@ -84,15 +84,17 @@ def kernel_times(sim: Simulation, reps: int = 20, groups: int = 5) -> dict:
 
 def run_bench(material: Material | None = None, phi: float = 0.267, side_R: float | None = None,
               n: int | None = None, steps: int = 2000, warmup: int = 50, threads: int | None = None,
-              dt: float | None = None, v: float = 30.0, seed: int = 1) -> dict:
-    """Time ``steps`` steps of the impact workload; return throughput and time split."""
+              dt: float | None = None, v: float = 30.0, seed: int = 1, ledger: bool = True) -> dict:
+    """Time ``steps`` steps of the impact workload; return throughput and time split.
+
+    ``ledger=False`` runs without the energy ledger (see :class:`Simulation`)."""
     material = material or Material()
     if threads is not None:
         if not (1 <= threads <= numba.config.NUMBA_NUM_THREADS):
             raise ValueError(f"threads must lie in [1, {numba.config.NUMBA_NUM_THREADS}], got {threads}")
         numba.set_num_threads(threads)
     state, t_build = bench_state(material, phi, side_R, n, v, seed)
-    sim = Simulation(state, material, dt=dt)
+    sim = Simulation(state, material, dt=dt, ledger=ledger)
     sim.run(warmup)
     b0, l0 = sim.nlist.stats.builds, sim.nlist.stats.large_builds
     t0 = time.perf_counter()
@@ -121,6 +123,7 @@ def run_bench(material: Material | None = None, phi: float = 0.267, side_R: floa
         "steps": steps,
         "dt": sim.dt,
         "threads": numba.get_num_threads(),
+        "ledger": bool(ledger),
         "wall_s": wall,
         "grain_steps_per_s": n_bodies * steps / wall,
         # shares of the timed wall time, from each kernel timed alone on the final

@@ -163,6 +163,8 @@ def bench(n: Optional[int] = typer.Option(None, "--n", help="number of grains (s
           steps: int = typer.Option(2000, "--steps", help="timed steps"),
           threads: Optional[int] = typer.Option(None, "--threads", help="numba threads"),
           v: float = typer.Option(30.0, "--v", help="projectile speed [m/s]"),
+          no_ledger: bool = typer.Option(False, "--no-ledger",
+                                         help="without the energy ledger (no work booked)"),
           json_out: bool = typer.Option(False, "--json", help="print JSON")):
     """Grain-steps per second on the impact workload (real target, projectile at v)."""
     from .bench import run_bench
@@ -171,12 +173,12 @@ def bench(n: Optional[int] = typer.Option(None, "--n", help="number of grains (s
         _fail("--steps must be >= 1")
     if n is not None and n < 10:
         _fail("--n must be >= 10 grains")
-    res = run_bench(phi=phi, side_R=side, n=n, steps=steps, threads=threads, v=v)
+    res = run_bench(phi=phi, side_R=side, n=n, steps=steps, threads=threads, v=v, ledger=not no_ledger)
     if json_out:
         typer.echo(_json(res))
         return
-    typer.echo(f"{res['n_bodies']} bodies, {res['steps']} steps, {res['threads']} threads: "
-               f"{res['grain_steps_per_s']:.3e} grain-steps/s")
+    typer.echo(f"{res['n_bodies']} bodies, {res['steps']} steps, {res['threads']} threads, "
+               f"ledger {'on' if res['ledger'] else 'off'}: {res['grain_steps_per_s']:.3e} grain-steps/s")
     ts = res["time_split"]
     typer.echo(f"time split: forces {ts['forces']:.0%}, neighbours {ts['neighbours']:.0%}, "
                f"integration {ts['integration']:.0%}, other {ts['other']:.0%}; "

@@ -156,10 +156,14 @@ def _add_i(F, T, D, i, r, k, sm, sk):
     torques on i [15:18] and on j [18:21], rolling torque on i [21:24],
     twisting torque on i [24:27] (on j the negatives).  D (N, 15) collects
     them per body: normal damping force [0:3], sliding force [3:6], sliding
-    torque [6:9], rolling torque [9:12], twisting torque [12:15]."""
+    torque [6:9], rolling torque [9:12], twisting torque [12:15]; with the
+    ledger off D is (N, 0) and is left alone."""
     for m in range(3):
         F[i, m] += r[m * sm + k * sk]
         T[i, m] += r[(3 + m) * sm + k * sk]
+    if D.shape[1] == 0:
+        return
+    for m in range(3):
         D[i, m] += r[(9 + m) * sm + k * sk]
         D[i, 3 + m] += r[(12 + m) * sm + k * sk]
         D[i, 6 + m] += r[(15 + m) * sm + k * sk]
@@ -173,6 +177,9 @@ def _add_j(F, T, D, j, r, k, sm, sk):
     for m in range(3):
         F[j, m] -= r[m * sm + k * sk]
         T[j, m] += r[(6 + m) * sm + k * sk]
+    if D.shape[1] == 0:
+        return
+    for m in range(3):
         D[j, m] -= r[(9 + m) * sm + k * sk]
         D[j, 3 + m] -= r[(12 + m) * sm + k * sk]
         D[j, 6 + m] += r[(18 + m) * sm + k * sk]
@@ -320,7 +327,7 @@ def _zero_body(F, T, D, i):
     for m in range(3):
         F[i, m] = 0.0
         T[i, m] = 0.0
-    for m in range(15):
+    for m in range(D.shape[1]):
         D[i, m] = 0.0
 
 
@@ -401,6 +408,7 @@ def _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, d
     n = v.shape[0]
     nchunks = bad.shape[0]
     h = 0.5 * dt
+    ledger = D.shape[1] != 0
     for c in prange(nchunks):
         lo = c * n // nchunks
         hi = (c + 1) * n // nchunks
@@ -412,11 +420,12 @@ def _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, d
         dm = 0.0
         for i in range(lo, hi):
             _half_kick(v, w, F, T, inv_m, inv_I, h, gz, i)
-            a, b, e, g = _body_powers(D, i, v[i, 0], v[i, 1], v[i, 2], w[i, 0], w[i, 1], w[i, 2])
-            pn += a
-            ps += b
-            pr += e
-            pt += g
+            if ledger:
+                a, b, e, g = _body_powers(D, i, v[i, 0], v[i, 1], v[i, 2], w[i, 0], w[i, 1], w[i, 2])
+                pn += a
+                ps += b
+                pr += e
+                pt += g
             s = v[i, 0] + v[i, 1] + v[i, 2] + w[i, 0] + w[i, 1] + w[i, 2]
             if not math.isfinite(s):
                 flag = 1
@@ -635,12 +644,16 @@ class Simulation:
         momentum, so total momentum is then not conserved; they do no work.
     v_max : largest relative speed the step must resolve [m/s]
         (default max(30 m/s, 2 x the largest speed present))
+    ledger : book the work of every dissipation channel (default True).  Off,
+        the force loop skips the 15 dissipative components per body (about a
+        quarter of the step); the trajectory is bit for bit the same, but
+        :meth:`work_done` is refused and :meth:`energies` has no work and no total.
     """
 
     def __init__(self, state: State, material: Material, dt: float | None = None,
                  skin: float | None = None, skin_large: float | None = None,
                  gravity: float = 0.0, v_max: float | None = None, check: bool = True,
-                 held: np.ndarray | None = None, _initialise: bool = True):
+                 held: np.ndarray | None = None, ledger: bool = True, _initialise: bool = True):
         for name in ("x", "v", "omega"):
             bad = ~np.isfinite(getattr(state, name)).all(axis=1)
             if bad.any():
@@ -682,7 +695,8 @@ class Simulation:
         self.F = np.zeros((state.n, 3))
         self.T = np.zeros((state.n, 3))
         self.work = np.zeros(N_CHANNELS)
-        self.D = np.zeros((state.n, 15))
+        self.ledger = bool(ledger)
+        self.D = np.zeros((state.n, 15 if self.ledger else 0))
         self._acc = np.zeros((NCHUNKS, N_CHANNELS))
         self._dmax = np.zeros(NCHUNKS)
         self._bad = np.zeros(NCHUNKS, np.int64)
@@ -817,6 +831,8 @@ class Simulation:
 
     def _ahead(self) -> np.ndarray:
         """Work [J] per channel of the current forces over the half step ahead (n, n+1/2)."""
+        if not self.ledger:
+            return np.zeros(N_CHANNELS)
         s = self.state
         acc = np.zeros_like(self._acc)
         _half_interval_powers(s.v, s.omega, self.F, self.T, self.D, self.inv_m, self.inv_I,
@@ -829,14 +845,19 @@ class Simulation:
         The integrator books the work of the forces of step n over their whole
         kick interval (n-1/2, n+1/2) when it computes them; at time n the half
         (n, n+1/2) lies ahead and is taken off (exactly: the kick is linear)."""
+        if not self.ledger:
+            raise SimulationError("the energy ledger is off (Simulation(ledger=False)): no work is booked")
         return self.work - self._ahead()
 
     def energies(self) -> dict:
-        """The energy ledger [J]: kinetic, potential, dissipated per channel, and their sum."""
+        """The energy ledger [J]: kinetic, potential, dissipated per channel, and their sum
+        (with the ledger off: kinetic and potential only)."""
         et, er = self.state.kinetic_energy()
         el, ad = self.potential_energy()
         eg = -self.gravity * float(np.sum(self.state.mass * self.state.x[:, 2]))
         out = {"ke_trans": et, "ke_rot": er, "e_elastic": el, "e_adhesive": ad, "e_gravity": eg}
+        if not self.ledger:
+            return out
         work = self.work_done()
         for name, wk in zip(CHANNELS, work):
             out[f"w_{name}"] = float(wk)
@@ -854,6 +875,8 @@ class Simulation:
     def check_energy(self, scale: float, tolerance: float = 0.1) -> dict:
         """Stop with a clear error when the ledger's total drifts by more than
         ``tolerance`` x ``scale`` [J] from its first value (a runaway)."""
+        if not self.ledger:
+            raise SimulationError("check_energy needs the energy ledger (Simulation(ledger=True))")
         e = self.energies()
         if self.e0 is None:
             self.e0 = e["total"]

@@ -267,6 +267,9 @@ def test_bench_json():
     assert d["steps"] == 20
     assert set(d["time_split"]) == {"forces", "neighbours", "integration", "other"}
     assert all(d["kernel_seconds"][k] > 0 for k in ("forces", "kick", "list_build"))
+    assert d["ledger"] is True
+    d = out_json(invoke("bench", "--n", "300", "--steps", "20", "--no-ledger", "--json"))
+    assert d["ledger"] is False and d["grain_steps_per_s"] > 0
 
 
 def test_installed_script_materials():

@@ -126,3 +126,24 @@ def test_kernel_timing_leaves_the_run_unchanged():
     for name in ("x", "v", "omega"):
         assert np.array_equal(getattr(a.state, name), getattr(b.state, name))
     assert np.array_equal(a.work_done(), b.work_done())
+
+
+def test_ledger_off_same_trajectory_no_work():
+    """The ledger only books work: switched off, the trajectory is bit for bit
+    the same, and asking for the work is refused with a clear error."""
+    from granmech.integrator import SimulationError
+    a = Simulation(_packing(4), MAT)
+    b = Simulation(_packing(4), MAT, ledger=False)
+    a.run(300)
+    b.run(300)
+    assert a.nlist.stats.builds == b.nlist.stats.builds > 2
+    for name in ("x", "v", "omega"):
+        assert np.array_equal(getattr(a.state, name), getattr(b.state, name))
+    assert np.array_equal(a.F, b.F) and np.array_equal(a.T, b.T)
+    assert b.D.shape == (b.state.n, 0)
+    with pytest.raises(SimulationError, match="ledger"):
+        b.work_done()
+    with pytest.raises(SimulationError, match="ledger"):
+        b.check_energy(1.0)
+    e = b.energies()
+    assert "total" not in e and e["ke_trans"] == a.energies()["ke_trans"]
