@@ -126,8 +126,11 @@ def atomic_output(path: str | os.PathLike, overwrite: bool = False) -> Iterator[
     readers see either the old file or the new one, never a partial file.  When
     the block raises, the temporary file is removed and ``path`` is untouched.
 
-    The temporary name is ``.<name>.tmp-<pid>-<random>`` in the same directory
-    (same file system, so the rename is atomic).  The directory must exist.
+    The temporary name is ``.<name>.tmp-<host>-<pid>-<random>`` in the same
+    directory (same file system, so the rename is atomic).  The directory must
+    exist.  Temporary files of ``path`` left by a process of this host that no
+    longer runs (a writer killed with SIGKILL) are removed first; those of
+    other hosts (a shared file system) are left alone.
 
     Raises
     ------
@@ -137,7 +140,8 @@ def atomic_output(path: str | os.PathLike, overwrite: bool = False) -> Iterator[
     """
     path = Path(path)
     _check_target_path(path, overwrite)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
+    _remove_stale_temporaries(path)
+    tmp = path.with_name(f".{path.name}.tmp-{_HOST}-{os.getpid()}-{secrets.token_hex(4)}")
     try:
         yield tmp
         if not tmp.exists():
@@ -163,6 +167,36 @@ def atomic_output(path: str | os.PathLike, overwrite: bool = False) -> Iterator[
         with contextlib.suppress(OSError):
             tmp.unlink()
         raise
+
+
+#: this host's name as it appears in temporary file names (no dashes)
+_HOST = (os.uname().nodename or "host").replace("-", "_").replace(os.sep, "_")
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, another user's
+        return True
+    return True
+
+
+def _remove_stale_temporaries(path: Path) -> None:
+    """Remove ``.<name>.tmp-<host>-<pid>-*`` files of dead writers on this host."""
+    prefix = f".{path.name}.tmp-{_HOST}-"
+    try:
+        entries = list(path.parent.iterdir())
+    except OSError:
+        return
+    for p in entries:
+        if not p.name.startswith(prefix):
+            continue
+        pid = p.name[len(prefix):].split("-", 1)[0]
+        if pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
+            with contextlib.suppress(OSError):
+                p.unlink()
 
 
 @contextlib.contextmanager

@@ -189,6 +189,29 @@ def test_atomic_write_exception_leaves_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_stale_temporaries_of_dead_writers_removed(tmp_path):
+    """A writer killed mid-write (SIGKILL) leaves its temporary file; the next
+    atomic write of the same file removes it if its process is gone, and keeps
+    those of live processes and of other hosts."""
+    import subprocess
+    import sys
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    dead_pid = int(dead.stdout)
+    path = tmp_path / "run.h5"
+    stale = tmp_path / f".run.h5.tmp-{io._HOST}-{dead_pid}-abcd1234"
+    live = tmp_path / f".run.h5.tmp-{io._HOST}-{os.getppid()}-abcd1234"
+    other = tmp_path / f".run.h5.tmp-otherhost-{dead_pid}-abcd1234"
+    unrelated = tmp_path / f".other.h5.tmp-{io._HOST}-{dead_pid}-abcd1234"
+    for p in (stale, live, other, unrelated):
+        p.write_text("partial")
+    with io.atomic_output(path) as tmp:
+        tmp.write_text("complete")
+    assert path.read_text() == "complete"
+    assert not stale.exists()
+    assert live.exists() and other.exists() and unrelated.exists()
+
+
 def test_atomic_write_exception_keeps_old_file(tmp_path):
     path = tmp_path / "t.txt"
     path.write_text("old")
