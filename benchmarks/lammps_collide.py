@@ -153,7 +153,7 @@ def pair_commands(g: Grain, model: str, workdir: str, adhesion: str = "table") -
     if model == "spec":
         table = os.path.join(workdir, "adhesion.table")
         adhesion_table(table, g.f_adh, rc, 0.5 * rc)
-        return [f"pair_style hybrid/overlay granular table linear 1000",
+        return ["pair_style hybrid/overlay granular table linear 1000",
                 f"pair_coeff 1 1 granular hertz/material {E!r} {eta!r} {nu!r} "
                 f"damping viscoelastic {nofric} limit_damping",
                 f"pair_coeff 1 1 table {table} ADH {rc!r}"]

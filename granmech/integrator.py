@@ -50,17 +50,6 @@ DONE, REBUILD, REBUILD_LARGE, NONFINITE = 0, 1, 2, 3
 
 
 @njit(cache=True, inline="always")
-def _pair(x, v, w, radius, i, j, lx, ly, p):
-    """The pair law for bodies i, j of the arrays (minimum image in x, y)."""
-    dx = minimum_image(x[i, 0] - x[j, 0], lx)
-    dy = minimum_image(x[i, 1] - x[j, 1], ly)
-    dz = x[i, 2] - x[j, 2]
-    return pair_interaction(dx, dy, dz, v[i, 0], v[i, 1], v[i, 2], v[j, 0], v[j, 1], v[j, 2],
-                            w[i, 0], w[i, 1], w[i, 2], w[j, 0], w[j, 1], w[j, 2],
-                            radius[i], radius[j], p)
-
-
-@njit(cache=True, inline="always")
 def _touching(x, radius, i, j, lx, ly):
     dx = minimum_image(x[i, 0] - x[j, 0], lx)
     dy = minimum_image(x[i, 1] - x[j, 1], ly)

@@ -1013,7 +1013,7 @@ def write_report(df, out_dir: str | Path, figures: dict, timing: dict, spec: Swe
     out = Path(out_dir)
     ok = _ok(df)
     n_fail = int((df["status"] == "failed").sum()) if "status" in df else 0
-    lines = [f"# granmech: the study of Ringl, Bringa & Urbassek, PRE 86, 061313 (2012)"
+    lines = ["# granmech: the study of Ringl, Bringa & Urbassek, PRE 86, 061313 (2012)"
              + (f" — scale `{scale}`" if scale else ""), ""]
     sc = SCALES.get(scale or "", {})
     if sc:

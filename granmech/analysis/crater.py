@@ -184,7 +184,7 @@ class Crater(Analysis):
                                                                              0.5 * min(lx, ly) - h)
         phi_f = grid.smooth(grid.filling_factor(xf, rf, self.quadrature), sigma) if len(xf) else np.zeros(grid.shape)
         # target height range (reference grain centres) and bulk filling factor
-        zr_lo, zr_hi = float(xr[:, 2].min()), float(xr[:, 2].max())
+        zr_lo = float(xr[:, 2].min())
         interior = (zc > zr_lo + 2 * R + 2 * sigma) & (zc < self.z_surface - 2 * R - 2 * sigma)
         if mode == "initial":
             raw = grid.filling_factor(xr, rr, self.quadrature)

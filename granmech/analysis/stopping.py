@@ -758,7 +758,7 @@ class Stopping(Analysis):
                 a2.set_ylim(min(0.0, lo_) - pad, hi_ + pad)
             rsm = self._get("residual_smooth")
             a3.plot(rsm["t"] * US, rsm["r"], "-", color=COLORS["data"], lw=1.0,
-                    label=rf"running median of ln(v/v$_{{fit}}$)")
+                    label=r"running median of ln(v/v$_{fit}$)")
             band = rsm["band"]
             a3.axhspan(-band, band, color=COLORS["fit"], alpha=0.10,
                        label=rf"$\pm$ln(1+{self.departure_tol:g})")
