@@ -953,10 +953,20 @@ def fitted_constants(df, figures: dict | None = None) -> list[dict]:
     for phi in sorted(set(_num(sp, "phi")[np.isfinite(_num(sp, "phi"))].tolist())):
         sub = sp[_num(sp, "phi") == phi]
         case = f"φ = {phi:.3f}, speed block"
-        for col, q, unit in (("poncelet_alpha", "α (mean over speeds)", "-"),
-                             ("m_over_f_R", "m_p/f (mean over speeds)", "R")):
-            m, s, n = _mean_sd(_num(sub, col))
-            add(q, case, m, s, unit, n, "± sd over the speeds" if n > 1 else "")
+        # the drag law belongs to the ballistic phase: report it at the highest
+        # speed with a fit (low speeds have little or no ballistic phase, and
+        # an average over speeds would mix regimes)
+        v_sub, a_sub = _num(sub, "v"), _num(sub, "poncelet_alpha")
+        ok_v = np.isfinite(a_sub) & np.isfinite(v_sub)
+        if ok_v.any():
+            k = int(np.flatnonzero(ok_v)[np.argmax(v_sub[ok_v])])
+            vk = float(v_sub[k])
+            ae, mf = _num(sub, "poncelet_alpha_err")[k], _num(sub, "m_over_f_R")[k]
+            mfe = _num(sub, "m_over_f_err")[k] / Material().radius
+            add(f"α (free fit, v = {vk:g} m/s)", case, float(a_sub[k]), float(ae), "-", 1, "fit error")
+            add(f"m_p/f (α = 2 line, v = {vk:g} m/s)", case, float(mf), float(mfe), "R", 1, "fit error")
+        else:
+            add("α (free fit)", case, None, None, "-", 0, "no run of the block has a drag-law fit")
     ff = (figures or {}).get("fits", {})
     for phi, fit in sorted(ff.get("fig03_depth_vs_speed", {}).items()):
         add("dD/d ln v (D = a + b ln v)", f"φ = {phi:.3f}", fit.get("slope"), fit.get("slope_err"), "R",
