@@ -74,11 +74,7 @@ def kernel_times(sim: Simulation, reps: int = 20, groups: int = 5) -> dict:
     t_build = med(lambda: nl.build(s.x, s.radius), max(1, reps // 10))
     for a, v in zip((sim.F, sim.T, sim.D, sim.work, sim._acc, sim._dmax, sim._bad), saved):
         a[...] = v
-    # the lists as they were (built from the same positions: the same pairs in the same order)
-    nl.build(x_ref, s.radius)
-    if x_large is not None and len(nl.large_ids):
-        nl._build_large(x_large, s.radius)
-    nl.stats.builds, nl.stats.large_builds = builds, large_builds
+    nl.replay(x_ref, x_large, s.radius, builds, large_builds)
     return {"forces": t_force, "kick": t_kick, "list_build": t_build}
 
 

@@ -715,11 +715,7 @@ class Simulation:
         are the stored ones, and the build counters are restored (they decide
         when the bodies are next reordered)."""
         sim = cls(state, material, dt=dt, _initialise=False, **kwargs)
-        nl = sim.nlist
-        nl.build(np.ascontiguousarray(x_ref), state.radius)
-        if len(nl.large_ids):
-            nl._build_large(np.ascontiguousarray(x_large_build), state.radius)
-        nl.stats.builds, nl.stats.large_builds = int(builds), int(large_builds)
+        sim.nlist.replay(x_ref, x_large_build, state.radius, builds, large_builds)
         sim._d_small_at_large_build = float(d_small_at_large_build)
         sim.F[...] = F
         sim.T[...] = T

@@ -455,6 +455,16 @@ class NeighborList:
         self.stats.capacity = self.cap
         self.stats.cells = self.nx * self.ny * nz
 
+    def replay(self, x_ref: np.ndarray, x_large_build: np.ndarray | None, radius: np.ndarray,
+               builds: int, large_builds: int) -> None:
+        """Rebuild the lists from the positions of their last builds, so that
+        they hold the same pairs in the same order (a resume, or undoing a
+        timing build), and set the build counters."""
+        self.build(np.ascontiguousarray(x_ref), radius)
+        if x_large_build is not None and len(self.large_ids):
+            self._build_large(np.ascontiguousarray(x_large_build), radius)
+        self.stats.builds, self.stats.large_builds = int(builds), int(large_builds)
+
     def kernel_lists(self) -> tuple:
         """The pair lists as the force kernels take them: (own_i, own_j,
         own_start, cross_i, cross_j, cross_i_start, cross_by_j, cross_j_start,
