@@ -23,9 +23,11 @@ from numba import njit
 P_M, P_G, P_GAMMA, P_XI, P_A, P_ETA_S, P_ETA_R, P_ETA_T = range(8)
 #: number of dissipation channels: normal damping, sliding, rolling, twisting
 N_CHANNELS = 4
-#: outputs of :func:`pair_interaction` that the integrator adds to the bodies
-#: (all but the four powers): force, two torques, 18 dissipative parts
-N_PAIR_RESULTS = 27
+#: outputs of :func:`pair_interaction` that the integrator adds to the bodies:
+#: force, two torques, and 15 of the 18 dissipative parts (the twisting torque
+#: is what remains of the torque once sliding and rolling are taken off, so the
+#: integrator does not store it)
+N_PAIR_RESULTS = 24
 
 
 @njit(cache=True, inline="always")

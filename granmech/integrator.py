@@ -39,6 +39,8 @@ from .timestep import V_MAX_DEFAULT, check_timestep, default_timestep
 
 #: reorder the bodies in cell order at every SORT_EVERY-th list build
 SORT_EVERY = 8
+#: dissipative components per body kept for the energy ledger (see :func:`_add_i`)
+N_LEDGER = 12
 #: number of work chunks of the parallel kick/drift loops
 NCHUNKS = 64
 #: number of body ranges of the force loop (fixed, so that results do not depend
@@ -130,9 +132,6 @@ def _pair_block(buf, p):
         buf[(NIN + 21) * BLK + k] = r[25]
         buf[(NIN + 22) * BLK + k] = r[26]
         buf[(NIN + 23) * BLK + k] = r[27]
-        buf[(NIN + 24) * BLK + k] = r[28]
-        buf[(NIN + 25) * BLK + k] = r[29]
-        buf[(NIN + 26) * BLK + k] = r[30]
 
 
 @njit(cache=True, inline="always")
@@ -142,11 +141,13 @@ def _add_i(F, T, D, i, r, k, sm, sk):
     The results (from :func:`granmech.contact.pair_interaction`) are: force on i
     [0:3], torques on i [3:6] and on j [6:9], then the dissipative parts --
     normal damping force on i [9:12], sliding force on i [12:15], sliding
-    torques on i [15:18] and on j [18:21], rolling torque on i [21:24],
-    twisting torque on i [24:27] (on j the negatives).  D (N, 15) collects
-    them per body: normal damping force [0:3], sliding force [3:6], sliding
-    torque [6:9], rolling torque [9:12], twisting torque [12:15]; with the
-    ledger off D is (N, 0) and is left alone."""
+    torques on i [15:18] and on j [18:21], rolling torque on i [21:24] (on j
+    its negative).  D (N, 12) collects them per body: normal damping force
+    [0:3], sliding force [3:6], sliding torque [6:9], rolling torque [9:12].
+    The twisting torque is not stored: the normal force is central, so the
+    torque is the sum of the sliding, rolling and twisting torques, and the
+    twisting torque of a body is T - D[6:9] - D[9:12] (:func:`_body_powers`).
+    With the ledger off D is (N, 0) and is left alone."""
     for m in range(3):
         F[i, m] += r[m * sm + k * sk]
         T[i, m] += r[(3 + m) * sm + k * sk]
@@ -157,7 +158,6 @@ def _add_i(F, T, D, i, r, k, sm, sk):
         D[i, 3 + m] += r[(12 + m) * sm + k * sk]
         D[i, 6 + m] += r[(15 + m) * sm + k * sk]
         D[i, 9 + m] += r[(21 + m) * sm + k * sk]
-        D[i, 12 + m] += r[(24 + m) * sm + k * sk]
 
 
 @njit(cache=True, inline="always")
@@ -173,7 +173,6 @@ def _add_j(F, T, D, j, r, k, sm, sk):
         D[j, 3 + m] -= r[(12 + m) * sm + k * sk]
         D[j, 6 + m] += r[(18 + m) * sm + k * sk]
         D[j, 9 + m] -= r[(21 + m) * sm + k * sk]
-        D[j, 12 + m] -= r[(24 + m) * sm + k * sk]
 
 
 @njit(cache=True, inline="always")
@@ -369,13 +368,15 @@ def _kick_drift(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, sm
 
 
 @njit(cache=True, inline="always")
-def _body_powers(D, i, v0, v1, v2, w0, w1, w2):
+def _body_powers(D, T, i, v0, v1, v2, w0, w1, w2):
     """Power [W] of body i's dissipative forces per channel at velocity v, spin w:
-    (normal, sliding, rolling, twisting), each -D . (v or w)."""
+    (normal, sliding, rolling, twisting), each -D . (v or w); the twisting
+    torque is T - (sliding + rolling torque) (see :func:`_add_i`)."""
     pn = -(D[i, 0] * v0 + D[i, 1] * v1 + D[i, 2] * v2)
     ps = -(D[i, 3] * v0 + D[i, 4] * v1 + D[i, 5] * v2 + D[i, 6] * w0 + D[i, 7] * w1 + D[i, 8] * w2)
     pr = -(D[i, 9] * w0 + D[i, 10] * w1 + D[i, 11] * w2)
-    pt = -(D[i, 12] * w0 + D[i, 13] * w1 + D[i, 14] * w2)
+    pt = -((T[i, 0] - D[i, 6] - D[i, 9]) * w0 + (T[i, 1] - D[i, 7] - D[i, 10]) * w1
+           + (T[i, 2] - D[i, 8] - D[i, 11]) * w2)
     return pn, ps, pr, pt
 
 
@@ -410,7 +411,7 @@ def _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, d
         for i in range(lo, hi):
             _half_kick(v, w, F, T, inv_m, inv_I, h, gz, i)
             if ledger:
-                a, b, e, g = _body_powers(D, i, v[i, 0], v[i, 1], v[i, 2], w[i, 0], w[i, 1], w[i, 2])
+                a, b, e, g = _body_powers(D, T, i, v[i, 0], v[i, 1], v[i, 2], w[i, 0], w[i, 1], w[i, 2])
                 pn += a
                 ps += b
                 pr += e
@@ -451,7 +452,7 @@ def _half_interval_powers(v, w, F, T, D, inv_m, inv_I, dt, gz, acc):
         for i in range(lo, hi):
             g3 = q * gz if inv_m[i] > 0.0 else 0.0
             a, b, e, g = _body_powers(
-                D, i, v[i, 0] + q * F[i, 0] * inv_m[i], v[i, 1] + q * F[i, 1] * inv_m[i],
+                D, T, i, v[i, 0] + q * F[i, 0] * inv_m[i], v[i, 1] + q * F[i, 1] * inv_m[i],
                 v[i, 2] + q * F[i, 2] * inv_m[i] + g3, w[i, 0] + q * T[i, 0] * inv_I[i],
                 w[i, 1] + q * T[i, 1] * inv_I[i], w[i, 2] + q * T[i, 2] * inv_I[i])
             pn += a
@@ -634,7 +635,7 @@ class Simulation:
     v_max : largest relative speed the step must resolve [m/s]
         (default max(30 m/s, 2 x the largest speed present))
     ledger : book the work of every dissipation channel (default True).  Off,
-        the force loop skips the 15 dissipative components per body (about a
+        the force loop skips the 12 dissipative components per body (about a
         quarter of the step); the trajectory is bit for bit the same, but
         :meth:`work_done` is refused and :meth:`energies` has no work and no total.
     """
@@ -685,7 +686,7 @@ class Simulation:
         self.T = np.zeros((state.n, 3))
         self.work = np.zeros(N_CHANNELS)
         self.ledger = bool(ledger)
-        self.D = np.zeros((state.n, 15 if self.ledger else 0))
+        self.D = np.zeros((state.n, N_LEDGER if self.ledger else 0))
         self._acc = np.zeros((NCHUNKS, N_CHANNELS))
         self._dmax = np.zeros(NCHUNKS)
         self._bad = np.zeros(NCHUNKS, np.int64)
@@ -719,7 +720,9 @@ class Simulation:
         sim._d_small_at_large_build = float(d_small_at_large_build)
         sim.F[...] = F
         sim.T[...] = T
-        sim.D[...] = D
+        # checkpoints written before the twisting torque was dropped from D hold
+        # 15 columns; the first 12 are the same components in the same order
+        sim.D[...] = D[:, :sim.D.shape[1]]
         sim.work[...] = work
         return sim
 

@@ -4,8 +4,9 @@ The engine evaluates overlapping pairs in SIMD blocks, split into body ranges
 and cross-range pairs, with the large body on its own list.  The reference
 here knows none of that: it finds every overlapping pair by brute force
 (minimum image) and adds :func:`granmech.contact.pair_interaction` to both
-bodies in plain Python.  Forces, torques and the 15 dissipative components
-per body must agree to round-off.
+bodies in plain Python.  Forces, torques and the 12 dissipative components
+per body must agree to round-off, and the torque less its sliding and rolling
+parts must be the twisting torque.
 """
 
 from __future__ import annotations
@@ -52,7 +53,8 @@ def _packing(seed: int) -> State:
 
 
 def _reference(st: State, p: np.ndarray):
-    """F, T, D by brute force, in the layout of the integrator (see _add_i)."""
+    """F, T, D by brute force, in the layout of the integrator (see _add_i),
+    with the twisting torques as D[:, 12:15] (which the integrator does not store)."""
     n = st.n
     F = np.zeros((n, 3))
     T = np.zeros((n, 3))
@@ -93,9 +95,13 @@ def test_force_loop_equals_pairwise_sum(seed):
     assert npairs > st.n                                    # a connected packing
     touching_large = int(np.sum(sim.contact_counts()[sim.state.types == PROJECTILE]))
     assert touching_large >= 1
-    for got, want in ((sim.F, F), (sim.T, T), (sim.D, D)):
+    for got, want in ((sim.F, F), (sim.T, T), (sim.D, D[:, :12])):
         scale = np.abs(want).max()
         assert np.abs(got - want).max() <= 1e-12 * scale
+    # the ledger's twisting torque, T minus the sliding and rolling torques (central normal force)
+    twist = sim.T - sim.D[:, 6:9] - sim.D[:, 9:12]
+    assert np.abs(D[:, 12:15]).max() > 1e-6 * np.abs(T).max()   # twisting does act here
+    assert np.abs(twist - D[:, 12:15]).max() <= 1e-12 * np.abs(T).max()
 
 
 def test_force_loop_thread_count_independent():
