@@ -315,8 +315,9 @@ def _zero_body(F, T, D, i):
     for m in range(3):
         F[i, m] = 0.0
         T[i, m] = 0.0
-    for m in range(D.shape[1]):
-        D[i, m] = 0.0
+    if D.shape[1] != 0:
+        for m in range(N_LEDGER):   # a literal count: the stores are unrolled
+            D[i, m] = 0.0
 
 
 @njit(cache=True, inline="always")
@@ -402,30 +403,74 @@ def _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, d
     for c in prange(nchunks):
         lo = c * n // nchunks
         hi = (c + 1) * n // nchunks
-        flag = 0
+        fin = 0.0
         pn = 0.0
         ps = 0.0
         pr = 0.0
         pt = 0.0
         dm = 0.0
         for i in range(lo, hi):
-            _half_kick(v, w, F, T, inv_m, inv_I, h, gz, i)
+            # every input into a local first: the compiler cannot know that
+            # v, F, ... do not overlap and would reload them after each store.
+            # The arithmetic is that of _half_kick and _drift, term for term.
+            f0 = F[i, 0]
+            f1 = F[i, 1]
+            f2 = F[i, 2]
+            t0 = T[i, 0]
+            t1 = T[i, 1]
+            t2 = T[i, 2]
+            im = inv_m[i]
+            ii = inv_I[i]
+            g = h * gz if im > 0.0 else 0.0
+            v0 = v[i, 0] + h * f0 * im
+            v1 = v[i, 1] + h * f1 * im
+            v2 = v[i, 2] + h * f2 * im + g
+            w0 = w[i, 0] + h * t0 * ii
+            w1 = w[i, 1] + h * t1 * ii
+            w2 = w[i, 2] + h * t2 * ii
             if ledger:
-                a, b, e, g = _body_powers(D, T, i, v[i, 0], v[i, 1], v[i, 2], w[i, 0], w[i, 1], w[i, 2])
+                a, b, e, q = _body_powers(D, T, i, v0, v1, v2, w0, w1, w2)
                 pn += a
                 ps += b
                 pr += e
-                pt += g
-            s = v[i, 0] + v[i, 1] + v[i, 2] + w[i, 0] + w[i, 1] + w[i, 2]
-            if not math.isfinite(s):
-                flag = 1
+                pt += q
+            # non-finite values propagate through the sum (checked per chunk)
+            fin += v0 + v1 + v2 + w0 + w1 + w2
             if then_drift:
-                _half_kick(v, w, F, T, inv_m, inv_I, h, gz, i)
+                v0 = v0 + h * f0 * im
+                v1 = v1 + h * f1 * im
+                v2 = v2 + h * f2 * im + g
+                w0 = w0 + h * t0 * ii
+                w1 = w1 + h * t1 * ii
+                w2 = w2 + h * t2 * ii
+            v[i, 0] = v0
+            v[i, 1] = v1
+            v[i, 2] = v2
+            w[i, 0] = w0
+            w[i, 1] = w1
+            w[i, 2] = w2
+            if then_drift:
                 _zero_body(F, T, D, i)
-                d2 = _drift(x, v, dt, lx, ly, image, x_ref, small, i)
-                if d2 > dm:
+                # _drift with the new velocities in registers
+                x0 = x[i, 0] + dt * v0
+                x1 = x[i, 1] + dt * v1
+                x2 = x[i, 2] + dt * v2
+                x[i, 0] = x0
+                x[i, 1] = x1
+                x[i, 2] = x2
+                if x0 >= lx or x0 < 0.0:
+                    _wrap_axis(x, image, i, 0, lx)
+                    x0 = x[i, 0]
+                if x1 >= ly or x1 < 0.0:
+                    _wrap_axis(x, image, i, 1, ly)
+                    x1 = x[i, 1]
+                dx = minimum_image(x0 - x_ref[i, 0], lx)
+                dy = minimum_image(x1 - x_ref[i, 1], ly)
+                dz = x2 - x_ref[i, 2]
+                d2 = dx * dx + dy * dy + dz * dz
+                if small[i] and d2 > dm:
                     dm = d2
-        bad[c] = flag
+        bad[c] = 0 if math.isfinite(fin) else 1
         acc[c, 0] = pn
         acc[c, 1] = ps
         acc[c, 2] = pr
