@@ -192,6 +192,29 @@ def test_bit_identical_with_1_and_2_threads(restore_threads):
         pytest.skip("only one numba thread available: identity checked trivially")
 
 
+def test_restore_from_a_checkpoint_with_15_ledger_components():
+    """Checkpoints of earlier versions keep the twisting torque as D[:, 12:15]:
+    they resume with the first 12 columns, on the same trajectory, and the
+    twisting work (now T less the sliding and rolling torques) agrees to round-off."""
+    st = jittered_cubic_cluster(MAT, periodic=True, seed=4)
+    sim = Simulation(st, MAT)
+    sim.run(300)
+    nl = sim.nlist
+    twist = sim.T - sim.D[:, 6:9] - sim.D[:, 9:12]
+    old_D = np.hstack([sim.D, twist])
+    assert old_D.shape == (st.n, 15)
+    st2 = st.copy()
+    sim2 = Simulation.restore(st2, MAT, sim.dt, nl.x_ref.copy(), nl.x_large_build, sim.F.copy(),
+                              sim.T.copy(), old_D, sim.work.copy(), nl.stats.builds,
+                              nl.stats.large_builds, sim._d_small_at_large_build)
+    assert np.array_equal(sim2.D, sim.D)
+    sim.run(400)
+    sim2.run(400)
+    assert np.array_equal(st.x, st2.x) and np.array_equal(st.v, st2.v)
+    assert sim.work[3] > 0.0
+    np.testing.assert_allclose(sim2.work, sim.work, rtol=1e-12, atol=0.0)
+
+
 def test_list_rebuilt_when_a_grain_moves_half_the_skin():
     """One grain flies at v = 1 m/s past a resting one: the Verlet list is rebuilt each time its
     displacement since the last build exceeds skin/2, i.e. every k = floor(skin/(2 v dt)) + 1 steps."""
