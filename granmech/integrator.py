@@ -681,7 +681,7 @@ class Simulation:
         (default max(30 m/s, 2 x the largest speed present))
     ledger : book the work of every dissipation channel (default True).  Off,
         the force loop skips the 12 dissipative components per body (about a
-        quarter of the step); the trajectory is bit for bit the same, but
+        fifth of the step); the trajectory is bit for bit the same, but
         :meth:`work_done` is refused and :meth:`energies` has no work and no total.
     """
 
