@@ -93,18 +93,25 @@ def run_bench(material: Material | None = None, phi: float = 0.267, side_R: floa
     sim = Simulation(state, material, dt=dt, ledger=ledger)
     sim.run(warmup)
     b0, l0 = sim.nlist.stats.builds, sim.nlist.stats.large_builds
+    sec0 = dict(sim.seconds)
     t0 = time.perf_counter()
     sim.run(steps)
     wall = time.perf_counter() - t0
     builds = sim.nlist.stats.builds - b0
     large_builds = sim.nlist.stats.large_builds - l0
+    t_step = sim.seconds["stepping"] - sec0["stepping"]
+    t_lists = sim.seconds["lists"] - sec0["lists"]
 
     times = kernel_times(sim, reps=max(5, min(50, steps // 40)))
-    shares = {"forces": times["forces"] * steps / wall,
-              "neighbours": times["list_build"] * builds / wall,
-              "integration": times["kick"] * steps / wall}
-    covered = sum(shares.values())
-    shares["other"] = max(0.0, 1.0 - covered)
+    # the list builds and the compiled stepping are timed in the run itself; the
+    # stepping is split between force loop and kick pass as their times alone
+    f_force = times["forces"] / (times["forces"] + times["kick"])
+    shares = {"forces": f_force * t_step / wall,
+              "neighbours": t_lists / wall,
+              "integration": (1.0 - f_force) * t_step / wall}
+    shares["other"] = max(0.0, 1.0 - sum(shares.values()))
+    # how well the kernels timed alone account for the stepping time (1: fully)
+    covered = (times["forces"] + times["kick"]) * steps / t_step if t_step > 0 else math.nan
     s, nl = sim.state, sim.nlist
     n_bodies = state.n
     arrays = [getattr(s, f) for f in ("x", "v", "omega", "radius", "mass", "inertia", "ids", "types", "image")]
@@ -122,11 +129,15 @@ def run_bench(material: Material | None = None, phi: float = 0.267, side_R: floa
         "ledger": bool(ledger),
         "wall_s": wall,
         "grain_steps_per_s": n_bodies * steps / wall,
-        # shares of the timed wall time, from each kernel timed alone on the final
-        # state (medians); "other" = Python between compiled calls, the large
-        # bodies' lists; split_coverage > 1 means the kernels ran slower alone
+        # shares of the timed wall time: list builds and compiled stepping as
+        # measured in the run, the stepping split between forces and integration
+        # (kick pass) as the two kernels timed alone on the final state (medians);
+        # "other" = Python between compiled calls.  split_coverage = kernels
+        # alone x steps / stepping time: > 1 where they ran slower alone
         "time_split": shares,
         "split_coverage": covered,
+        "stepping_s": t_step,
+        "lists_s": t_lists,
         "kernel_seconds": times,
         "list_builds": builds,
         "large_list_builds": large_builds,

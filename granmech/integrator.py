@@ -27,6 +27,7 @@ the result is bit-identical whatever the number of threads.
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 from numba import njit, prange
@@ -731,6 +732,9 @@ class Simulation:
         self.T = np.zeros((state.n, 3))
         self.work = np.zeros(N_CHANNELS)
         self.ledger = bool(ledger)
+        #: wall time [s] spent by :meth:`run` in the compiled stepping loop and in
+        #: the list builds (the rest of a run is Python between compiled calls)
+        self.seconds = {"stepping": 0.0, "lists": 0.0}
         self.D = np.zeros((state.n, N_LEDGER if self.ledger else 0))
         self._acc = np.zeros((NCHUNKS, N_CHANNELS))
         self._dmax = np.zeros(NCHUNKS)
@@ -818,13 +822,17 @@ class Simulation:
         s, nl, b = self.state, self.nlist, self.state.box
         left = int(nsteps)
         rebuilt_before = False
+        clock = time.perf_counter
         while left > 0:
             large_ref = getattr(nl, "large_x_ref", _NO_LARGE)
+            t0 = clock()
             done, status = advance(left, s.x, s.v, s.omega, self.F, self.T, self.D, self.inv_m,
                                    self.inv_I, s.radius, nl.small, s.image, self.dt, self.gravity,
                                    b.lx, b.ly, self.params, nl.kernel_lists(), nl.x_ref, self.skin,
                                    nl.large_ids, nl.large_start, nl.large_index, large_ref, self.skin_large, self._d_small_at_large_build,
                                    self.work, self._acc, self._dmax, self._bad)
+            t1 = clock()
+            self.seconds["stepping"] += t1 - t0
             if status == REBUILD and done == 0 and rebuilt_before:
                 vmax = float(np.sqrt(np.einsum("ij,ij->i", s.v, s.v)).max())
                 raise SimulationError(
@@ -837,11 +845,14 @@ class Simulation:
                     self.rebuild()
                 else:
                     self._rebuild_large()
+                t2 = clock()
+                self.seconds["lists"] += t2 - t1
                 bad = _force_kick(s.x, s.v, s.omega, self.F, self.T, self.D, self.inv_m, self.inv_I,
                                   s.radius, self.dt, self.gravity, b.lx, b.ly, self.params,
                                   nl.kernel_lists(), nl.large_ids, nl.large_start, nl.large_index,
                                   self.work, self._acc, self._bad, s.image, nl.x_ref, nl.small,
                                   self._dmax, False)
+                self.seconds["stepping"] += clock() - t2
                 done += 1
                 status = NONFINITE if bad else DONE
             left -= done

@@ -267,6 +267,12 @@ def test_bench_json():
     assert d["steps"] == 20
     assert set(d["time_split"]) == {"forces", "neighbours", "integration", "other"}
     assert all(d["kernel_seconds"][k] > 0 for k in ("forces", "kick", "list_build"))
+    # the split is of the timed run itself: its parts are disjoint and cover the wall time
+    ts = d["time_split"]
+    assert all(v >= 0.0 for v in ts.values())
+    assert abs(sum(ts.values()) - 1.0) < 1e-9
+    assert 0.0 < d["stepping_s"] + d["lists_s"] <= d["wall_s"]
+    assert ts["neighbours"] == pytest.approx(d["lists_s"] / d["wall_s"], rel=1e-12)
     assert d["ledger"] is True
     d = out_json(invoke("bench", "--n", "300", "--steps", "20", "--no-ledger", "--json"))
     assert d["ledger"] is False and d["grain_steps_per_s"] > 0
