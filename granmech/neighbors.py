@@ -90,6 +90,21 @@ def _bin_cells(x, small, lx, ly, zmin, cs_x, cs_y, cs_z, nx, ny, nz):
 
 
 @njit(cache=True)
+def _z_range(x, mask):
+    """(lowest z, highest z, whether any) of the bodies with mask set [m]."""
+    lo = np.inf
+    hi = -np.inf
+    found = False
+    for i in range(x.shape[0]):
+        if mask[i]:
+            z = x[i, 2]
+            lo = min(lo, z)
+            hi = max(hi, z)
+            found = True
+    return lo, hi, found
+
+
+@njit(cache=True)
 def _morton_keys(cxyz):
     """Morton (Z-curve) keys of integer cell coordinates (M, 3), 21 bits per axis."""
     m = cxyz.shape[0]
@@ -383,9 +398,11 @@ class NeighborList:
         self.stats = NeighborStats()
 
     def _grid(self, x):
-        zs = x[self.small, 2] if self.small.any() else x[:, 2]
-        zmin = float(zs.min()) - self.cs_z if len(zs) else 0.0
-        zext = float(zs.max()) - zmin + self.cs_z if len(zs) else self.cs_z
+        lo, hi, found = _z_range(x, self.small)
+        if not found:                       # no small bodies: the grid spans all bodies
+            lo, hi, found = _z_range(x, np.ones(len(x), np.bool_))
+        zmin = lo - self.cs_z if found else 0.0
+        zext = hi - zmin + self.cs_z if found else self.cs_z
         # fold z: at most as many layers as needed for the nominal box, at least 3
         nz_box = int((self.box.zhi - self.box.zlo) / self.cs_z) + 3
         nz = max(3, min(int(math.ceil(zext / self.cs_z)) + 1, 2 * nz_box))
