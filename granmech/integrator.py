@@ -335,17 +335,31 @@ def _half_kick(v, w, F, T, inv_m, inv_I, h, gz, i):
 def _drift(x, v, dt, lx, ly, image, x_ref, small, i):
     """x += dt v for body i (x, y wrapped); its squared displacement since the
     last list build (0 for large bodies)."""
-    for k in range(3):
-        x[i, k] += dt * v[i, k]
-    if x[i, 0] >= lx or x[i, 0] < 0.0:
+    return _drift_at(x, dt, v[i, 0], v[i, 1], v[i, 2], lx, ly, image, x_ref, small, i)
+
+
+@njit(cache=True, inline="always")
+def _drift_at(x, dt, v0, v1, v2, lx, ly, image, x_ref, small, i):
+    """:func:`_drift` with body i's velocity given as values [m/s] (the kick
+    pass keeps it in registers: the compiler cannot know that x and v do not
+    overlap and would reload it after each store)."""
+    x0 = x[i, 0] + dt * v0
+    x1 = x[i, 1] + dt * v1
+    x2 = x[i, 2] + dt * v2
+    x[i, 0] = x0
+    x[i, 1] = x1
+    x[i, 2] = x2
+    if x0 >= lx or x0 < 0.0:
         _wrap_axis(x, image, i, 0, lx)
-    if x[i, 1] >= ly or x[i, 1] < 0.0:
+        x0 = x[i, 0]
+    if x1 >= ly or x1 < 0.0:
         _wrap_axis(x, image, i, 1, ly)
+        x1 = x[i, 1]
     if not small[i]:
         return 0.0
-    dx = minimum_image(x[i, 0] - x_ref[i, 0], lx)
-    dy = minimum_image(x[i, 1] - x_ref[i, 1], ly)
-    dz = x[i, 2] - x_ref[i, 2]
+    dx = minimum_image(x0 - x_ref[i, 0], lx)
+    dy = minimum_image(x1 - x_ref[i, 1], ly)
+    dz = x2 - x_ref[i, 2]
     return dx * dx + dy * dy + dz * dz
 
 
@@ -413,22 +427,22 @@ def _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, d
         for i in range(lo, hi):
             # every input into a local first: the compiler cannot know that
             # v, F, ... do not overlap and would reload them after each store.
-            # The arithmetic is that of _half_kick and _drift, term for term.
-            f0 = F[i, 0]
-            f1 = F[i, 1]
-            f2 = F[i, 2]
-            t0 = T[i, 0]
-            t1 = T[i, 1]
-            t2 = T[i, 2]
+            # The arithmetic is that of _half_kick, term for term.
             im = inv_m[i]
             ii = inv_I[i]
             g = h * gz if im > 0.0 else 0.0
-            v0 = v[i, 0] + h * f0 * im
-            v1 = v[i, 1] + h * f1 * im
-            v2 = v[i, 2] + h * f2 * im + g
-            w0 = w[i, 0] + h * t0 * ii
-            w1 = w[i, 1] + h * t1 * ii
-            w2 = w[i, 2] + h * t2 * ii
+            dv0 = h * F[i, 0] * im
+            dv1 = h * F[i, 1] * im
+            dv2 = h * F[i, 2] * im
+            dw0 = h * T[i, 0] * ii
+            dw1 = h * T[i, 1] * ii
+            dw2 = h * T[i, 2] * ii
+            v0 = v[i, 0] + dv0
+            v1 = v[i, 1] + dv1
+            v2 = v[i, 2] + dv2 + g
+            w0 = w[i, 0] + dw0
+            w1 = w[i, 1] + dw1
+            w2 = w[i, 2] + dw2
             if ledger:
                 a, b, e, q = _body_powers(D, T, i, v0, v1, v2, w0, w1, w2)
                 pn += a
@@ -437,13 +451,13 @@ def _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, d
                 pt += q
             # non-finite values propagate through the sum (checked per chunk)
             fin += v0 + v1 + v2 + w0 + w1 + w2
-            if then_drift:
-                v0 = v0 + h * f0 * im
-                v1 = v1 + h * f1 * im
-                v2 = v2 + h * f2 * im + g
-                w0 = w0 + h * t0 * ii
-                w1 = w1 + h * t1 * ii
-                w2 = w2 + h * t2 * ii
+            if then_drift:          # the next step's first half kick: the same forces
+                v0 = v0 + dv0
+                v1 = v1 + dv1
+                v2 = v2 + dv2 + g
+                w0 = w0 + dw0
+                w1 = w1 + dw1
+                w2 = w2 + dw2
             v[i, 0] = v0
             v[i, 1] = v1
             v[i, 2] = v2
@@ -452,24 +466,8 @@ def _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, d
             w[i, 2] = w2
             if then_drift:
                 _zero_body(F, T, D, i)
-                # _drift with the new velocities in registers
-                x0 = x[i, 0] + dt * v0
-                x1 = x[i, 1] + dt * v1
-                x2 = x[i, 2] + dt * v2
-                x[i, 0] = x0
-                x[i, 1] = x1
-                x[i, 2] = x2
-                if x0 >= lx or x0 < 0.0:
-                    _wrap_axis(x, image, i, 0, lx)
-                    x0 = x[i, 0]
-                if x1 >= ly or x1 < 0.0:
-                    _wrap_axis(x, image, i, 1, ly)
-                    x1 = x[i, 1]
-                dx = minimum_image(x0 - x_ref[i, 0], lx)
-                dy = minimum_image(x1 - x_ref[i, 1], ly)
-                dz = x2 - x_ref[i, 2]
-                d2 = dx * dx + dy * dy + dz * dz
-                if small[i] and d2 > dm:
+                d2 = _drift_at(x, dt, v0, v1, v2, lx, ly, image, x_ref, small, i)
+                if d2 > dm:
                     dm = d2
         bad[c] = 0 if math.isfinite(fin) else 1
         acc[c, 0] = pn
