@@ -12,7 +12,8 @@ the radius-3R projectile at 30 m/s, seed fixed), (b) runs granmech on it for
 ``--steps`` steps at dt = 0.1 ns on ``--threads`` threads (hook
 :func:`run_granmech`), (c) writes the same bodies as a LAMMPS data file and
 deck with the closest built-in model (``lammps_deck.py``) and runs it on
-``--np`` MPI ranks, (d) prints both throughputs in grain-steps/s (bodies x
+``--np`` MPI ranks, once per neighbour skin of ``--lammps-skin`` (LAMMPS has
+one skin for all atoms; the fastest run is compared), (d) prints both throughputs in grain-steps/s (bodies x
 steps / loop time), the ratio, and each code's time split.
 
 Idle-machine check: the CPU use of everything else is sampled from
@@ -109,6 +110,10 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=2, help="granmech threads")
     ap.add_argument("--np", type=int, default=2, dest="np_ranks", help="LAMMPS MPI ranks")
     ap.add_argument("--neighbor", choices=("bin", "multi"), default="bin")
+    ap.add_argument("--lammps-skin", default="0.15,0.4",
+                    help="LAMMPS neighbour skins [R], comma-separated: each round runs LAMMPS "
+                         "with each and compares with the fastest (LAMMPS has one skin for all "
+                         "atoms; on this workload 0.15-0.4 R are equally fast within the noise)")
     ap.add_argument("--processors", default=None, help="LAMMPS processors grid, e.g. '2 1 1'")
     ap.add_argument("--max-busy", type=float, default=0.15)
     ap.add_argument("--force", action="store_true", help="run (flagged) even when the machine is busy")
@@ -124,6 +129,12 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.repeat < 1:
         ap.error("--repeat must be >= 1")
+    try:
+        skins = [float(t) for t in a.lammps_skin.split(",")]
+    except ValueError:
+        ap.error(f"--lammps-skin must be comma-separated numbers (R), got {a.lammps_skin!r}")
+    if not skins or min(skins) <= 0:
+        ap.error(f"--lammps-skin must be positive lengths in R, got {a.lammps_skin!r}")
     side = a.side if (a.side is not None or a.n is not None) else 93.0
 
     mat, state, t_build = build_workload(a.phi, side, a.n, a.v, a.seed)
@@ -151,14 +162,20 @@ def main(argv=None) -> int:
                       f"{g0['grain_steps_per_s']:.3e} grain-steps/s")
         arr = state_arrays(state)
         rnd["lammps_idle"] = wait_idle(a.max_busy, a.force, a.idle_wait)
-        lm = lammps_deck.run_lammps(**arr, steps=a.steps, workdir=a.workdir,
-                                    mat=lammps_deck.material_from_granmech(mat),
-                                    np_ranks=a.np_ranks, dt=a.dt, neighbor_style=a.neighbor,
-                                    processors=a.processors)
+        runs = []
+        for sk in skins:
+            lm = lammps_deck.run_lammps(**arr, steps=a.steps, workdir=a.workdir,
+                                        mat=lammps_deck.material_from_granmech(mat),
+                                        np_ranks=a.np_ranks, dt=a.dt, neighbor_style=a.neighbor,
+                                        processors=a.processors, skin=sk * mat.radius)
+            lm["skin_R"] = sk
+            runs.append(lm)
+            print(f"[{k + 1}/{a.repeat}] LAMMPS ({lm['procs']} MPI ranks, skin {sk:g} R): "
+                  f"{lm['grain_steps_per_s']:.3e} grain-steps/s; "
+                  + ", ".join(f"{key} {val['percent']:.1f}%" for key, val in lm["time_split"].items()))
+        lm = max(runs, key=lambda r: r["grain_steps_per_s"])     # LAMMPS at its best skin
         rnd["lammps"] = lm
-        print(f"[{k + 1}/{a.repeat}] LAMMPS ({lm['procs']} MPI ranks): "
-              f"{lm['grain_steps_per_s']:.3e} grain-steps/s; "
-              + ", ".join(f"{key} {val['percent']:.1f}%" for key, val in lm["time_split"].items()))
+        rnd["lammps_by_skin"] = {f"{r['skin_R']:g}": r["grain_steps_per_s"] for r in runs}
         if "granmech" in rnd:
             rnd["ratio"] = rnd["granmech"]["grain_steps_per_s"] / lm["grain_steps_per_s"]
             print(f"[{k + 1}/{a.repeat}] ratio granmech / LAMMPS = {rnd['ratio']:.2f}")
@@ -186,6 +203,8 @@ def main(argv=None) -> int:
                           r.get("granmech_no_ledger", {}).get("grain_steps_per_s"),
                       "ratio_no_ledger": r.get("ratio_no_ledger"),
                       "lammps_grain_steps_per_s": r["lammps"]["grain_steps_per_s"],
+                      "lammps_skin_R": r["lammps"]["skin_R"],
+                      "lammps_by_skin": r["lammps_by_skin"],
                       "lammps_cpu_use_percent": r["lammps"].get("cpu_use_percent"),
                       "ratio": r.get("ratio")} for r in rounds]
     lm = out["lammps"]

@@ -54,6 +54,7 @@ def kernel_times(sim: Simulation, reps: int = 20, groups: int = 5) -> dict:
     s, nl, b = sim.state, sim.nlist, sim.state.box
     saved = [a.copy() for a in (sim.F, sim.T, sim.D, sim.work, sim._acc, sim._dmax, sim._bad)]
     x_ref = nl.x_ref.copy()
+    half_skin = nl.half_skin.copy()
     x_large = None if nl.x_large_build is None else nl.x_large_build.copy()
     builds, large_builds = nl.stats.builds, nl.stats.large_builds
 
@@ -69,12 +70,12 @@ def kernel_times(sim: Simulation, reps: int = 20, groups: int = 5) -> dict:
 
     t_force = med(sim.compute_forces, reps)
     t_kick = med(lambda: _kick(s.x, s.v, s.omega, sim.F, sim.T, sim.D, sim.inv_m, sim.inv_I, 0.0,
-                               sim.gravity * 0.0, b.lx, b.ly, s.image, nl.x_ref, nl.small, sim._dmax,
+                               sim.gravity * 0.0, b.lx, b.ly, s.image, nl.x_ref, nl.lim2, nl.small, sim._dmax,
                                sim._bad, sim._acc, True), reps)
-    t_build = med(lambda: nl.build(s.x, s.radius), max(1, reps // 10))
+    t_build = med(lambda: nl.build(s.x, s.radius, half_skin), max(1, reps // 10))
     for a, v in zip((sim.F, sim.T, sim.D, sim.work, sim._acc, sim._dmax, sim._bad), saved):
         a[...] = v
-    nl.replay(x_ref, x_large, s.radius, builds, large_builds)
+    nl.replay(x_ref, x_large, s.radius, builds, large_builds, half_skin)
     return {"forces": t_force, "kick": t_kick, "list_build": t_build}
 
 
@@ -115,7 +116,8 @@ def run_bench(material: Material | None = None, phi: float = 0.267, side_R: floa
     s, nl = sim.state, sim.nlist
     n_bodies = state.n
     arrays = [getattr(s, f) for f in ("x", "v", "omega", "radius", "mass", "inertia", "ids", "types", "image")]
-    arrays += [sim.F, sim.T, sim.D, sim.inv_m, sim.inv_I, nl.index, nl.count, nl.x_ref, nl.small]
+    arrays += [sim.F, sim.T, sim.D, sim.inv_m, sim.inv_I, nl.index, nl.count, nl.x_ref, nl.small,
+               nl.half_skin, nl.lim2]
     arrays += list(nl.kernel_lists())
     bytes_total = sum(a.nbytes for a in arrays) + (nl.x_large_build.nbytes if nl.x_large_build is not None else 0)
     return {

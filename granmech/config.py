@@ -46,7 +46,8 @@ KEYS = {
     "gap_R": ("R", "height of the projectile's lowest point above the highest grain"),
     "projectile_radius_R": ("R", "projectile radius (paper: 3)"),
     "dt": ("s", "time step (0 = default from the contact time scales)"),
-    "skin_R": ("R", "Verlet skin of the grain list"),
+    "skin_R": ("R", "Verlet skin of the grain list (of the grains near motion)"),
+    "quiet_skin_R": ("R", "skin of the grains away from any motion (<= skin_R; = skin_R: one skin for all)"),
     "skin_large_R": ("R", "skin of the projectile's candidate list"),
     "gravity": ("m/s^2", "acceleration along z (negative = down; 0 = none, as in the paper)"),
     "hold_bottom_R": ("R", "hold fixed the grains whose centre lies within this height above the lowest "
@@ -77,7 +78,8 @@ class ImpactConfig:
     gap_R: float = 0.5
     projectile_radius_R: float = 3.0
     dt: float = 0.0
-    skin_R: float = 0.15
+    skin_R: float = 0.4
+    quiet_skin_R: float = 0.02
     skin_large_R: float = 1.0
     gravity: float = 0.0
     hold_bottom_R: float = 0.0
@@ -126,6 +128,7 @@ class ImpactConfig:
         num("projectile_radius_R", 1.0)
         num("dt", 0.0)
         num("skin_R", 0.0, 2.0, lo_open=True)
+        num("quiet_skin_R", 0.0, self.skin_R, lo_open=True)
         num("skin_large_R", 0.0, 20.0, lo_open=True)
         num("gravity", -1e6, 1e6)
         num("hold_bottom_R", 0.0)

@@ -115,6 +115,7 @@ class ImpactRun:
             zmin = float(state.x[grains, 2].min())
             held = grains & (state.x[:, 2] < zmin + config.hold_bottom_R * R)
         self.sim = Simulation(state, material, dt=config.dt or None, skin=config.skin_R * R,
+                              quiet_skin=config.quiet_skin_R * R,
                               skin_large=config.skin_large_R * R, gravity=config.gravity,
                               v_max=max(30.0, 2.0 * config.v), held=held)
         self.series = {k: [] for k in SERIES}
@@ -305,6 +306,7 @@ class ImpactRun:
         g.create_dataset("held", data=sim.held())
         g.create_dataset("work", data=sim.work)
         g.create_dataset("x_ref", data=nl.x_ref)
+        g.create_dataset("half_skin", data=nl.half_skin)
         g.create_dataset("x_large_build", data=nl.x_large_build if nl.x_large_build is not None
                          else nl.x_ref)
         g.attrs["time"] = s.time
@@ -338,6 +340,7 @@ class ImpactRun:
             F, T, D, work = g["F"][()], g["T"][()], g["D"][()], g["work"][()]
             held = g["held"][()]
             x_ref, x_large = g["x_ref"][()], g["x_large_build"][()]
+            half_skin = g["half_skin"][()] if "half_skin" in g else None
             attrs = dict(g.attrs)
             n_frames = len(f["frames"]) if "frames" in f else 0
         run = cls.__new__(cls)
@@ -354,9 +357,10 @@ class ImpactRun:
         run.e_projectile0 = float(attrs["e_projectile0"])
         run.next_frame_t = float(attrs["next_frame_t"])
         sim = Simulation.restore(state, mat, dt=float(_read_dt(path)), v_max=max(30.0, 2.0 * cfg.v),
-                                 skin=cfg.skin_R * mat.radius,
+                                 skin=cfg.skin_R * mat.radius, quiet_skin=cfg.quiet_skin_R * mat.radius,
                                  skin_large=cfg.skin_large_R * mat.radius, gravity=cfg.gravity,
-                                 x_ref=x_ref, x_large_build=x_large, F=F, T=T, D=D, work=work,
+                                 x_ref=x_ref, x_large_build=x_large, half_skin=half_skin,
+                                 F=F, T=T, D=D, work=work,
                                  builds=int(attrs["builds"]), large_builds=int(attrs["large_builds"]),
                                  d_small_at_large_build=float(attrs["d_small_at_large_build"]),
                                  held=held if held.any() else None)

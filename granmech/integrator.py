@@ -42,6 +42,10 @@ from .timestep import V_MAX_DEFAULT, check_timestep, default_timestep
 SORT_EVERY = 8
 #: dissipative components per body kept for the energy ledger (see :func:`_add_i`)
 N_LEDGER = 12
+#: default Verlet skin, in grain radii (of the grains near motion: see Simulation)
+SKIN_R = 0.4
+#: default skin of the grains away from any motion, in grain radii (see Simulation)
+QUIET_SKIN_R = 0.02
 #: number of work chunks of the parallel kick/drift loops
 NCHUNKS = 64
 #: number of body ranges of the force loop (fixed, so that results do not depend
@@ -364,9 +368,11 @@ def _drift_at(x, dt, v0, v1, v2, lx, ly, image, x_ref, small, i):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _kick_drift(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, dmax):
-    """First half kick and drift; largest squared displacement of small bodies
-    per chunk.  F, T, D are then zeroed (the next force evaluation adds into them)."""
+def _kick_drift(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, small, dmax):
+    """First half kick and drift; per chunk the largest squared displacement d^2
+    of the small bodies since the list build (dmax[c, 0]) and the largest
+    d^2 - lim2 (dmax[c, 1], > 0 when a body moved beyond its half skin).
+    F, T, D are then zeroed (the next force evaluation adds into them)."""
     n = x.shape[0]
     nchunks = dmax.shape[0]
     h = 0.5 * dt
@@ -374,13 +380,17 @@ def _kick_drift(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, sm
         lo = c * n // nchunks
         hi = (c + 1) * n // nchunks
         dm = 0.0
+        em = -np.inf
         for i in range(lo, hi):
             _half_kick(v, w, F, T, inv_m, inv_I, h, gz, i)
             _zero_body(F, T, D, i)
             d2 = _drift(x, v, dt, lx, ly, image, x_ref, small, i)
             if d2 > dm:
                 dm = d2
-        dmax[c] = dm
+            if d2 - lim2[i] > em:
+                em = d2 - lim2[i]
+        dmax[c, 0] = dm
+        dmax[c, 1] = em
 
 
 @njit(cache=True, inline="always")
@@ -397,8 +407,8 @@ def _body_powers(D, T, i, v0, v1, v2, w0, w1, w2):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, dmax, bad, acc,
-          then_drift):
+def _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, small, dmax, bad,
+          acc, then_drift):
     """Second half kick; the power of every dissipation channel at the new
     velocities; with ``then_drift`` also the next step's first half kick and
     drift (one pass over the bodies instead of two: same arithmetic).
@@ -409,8 +419,9 @@ def _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, d
     velocities v_{n+1} makes the ledger consistent with the integrator (the
     half-step velocities would leave an error of order eta dt / m).
     Per chunk: a non-finite flag in ``bad``, the four powers in ``acc`` [W] and
-    (with ``then_drift``) the largest squared displacement in ``dmax``; F, T
-    and D are then zeroed, ready for the next force evaluation."""
+    (with ``then_drift``) the displacement maxima in ``dmax`` (see
+    :func:`_kick_drift`); F, T and D are then zeroed, ready for the next
+    force evaluation."""
     n = v.shape[0]
     nchunks = bad.shape[0]
     h = 0.5 * dt
@@ -424,6 +435,7 @@ def _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, d
         pr = 0.0
         pt = 0.0
         dm = 0.0
+        em = -np.inf
         for i in range(lo, hi):
             # every input into a local first: the compiler cannot know that
             # v, F, ... do not overlap and would reload them after each store.
@@ -469,12 +481,15 @@ def _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, d
                 d2 = _drift_at(x, dt, v0, v1, v2, lx, ly, image, x_ref, small, i)
                 if d2 > dm:
                     dm = d2
+                if d2 - lim2[i] > em:
+                    em = d2 - lim2[i]
         bad[c] = 0 if math.isfinite(fin) else 1
         acc[c, 0] = pn
         acc[c, 1] = ps
         acc[c, 2] = pr
         acc[c, 3] = pt
-        dmax[c] = dm
+        dmax[c, 0] = dm
+        dmax[c, 1] = em
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -525,8 +540,8 @@ def _large_displacement(x, large_ids, large_x_ref, lx, ly):
 
 @njit(cache=True, error_model="numpy")
 def _force_kick(x, v, w, F, T, D, inv_m, inv_I, radius, dt, gz, lx, ly, p, lists,
-                large_ids, large_start, large_index, work, acc, bad, image, x_ref, small, dmax,
-                then_drift):
+                large_ids, large_start, large_index, work, acc, bad, image, x_ref, lim2, small,
+                dmax, then_drift):
     """Second half of a step: forces at the new positions, half kick, work per
     channel; with ``then_drift`` also the next step's kick and drift.
 
@@ -534,8 +549,8 @@ def _force_kick(x, v, w, F, T, D, inv_m, inv_I, radius, dt, gz, lx, ly, p, lists
     ``then_drift`` leave them).  Returns True when a velocity became non-finite."""
     compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D, False)
     add_large_forces(x, v, w, radius, large_ids, large_start, large_index, lx, ly, p, F, T, D)
-    _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, dmax, bad, acc,
-          then_drift)
+    _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, small, dmax, bad,
+          acc, then_drift)
     for k in range(work.shape[0]):
         tot = 0.0
         for c in range(acc.shape[0]):
@@ -548,15 +563,15 @@ def _force_kick(x, v, w, F, T, D, inv_m, inv_I, radius, dt, gz, lx, ly, p, lists
 
 
 @njit(cache=True, error_model="numpy")
-def _must_rebuild(x, dmax, half_skin2, large_ids, large_x_ref, lx, ly, skin_large,
-                  d_small_at_large_build):
-    """DONE, REBUILD or REBUILD_LARGE after a drift (see :func:`advance`)."""
+def _must_rebuild(x, dmax, large_ids, large_x_ref, lx, ly, skin_large, d_small_at_large_build):
+    """DONE, REBUILD or REBUILD_LARGE after a drift (see :func:`advance`):
+    REBUILD when a small body moved more than its half skin since the build."""
     d2 = 0.0
     for c in range(dmax.shape[0]):
-        if dmax[c] > d2:
-            d2 = dmax[c]
-    if d2 > half_skin2:
-        return REBUILD
+        if dmax[c, 1] > 0.0:
+            return REBUILD
+        if dmax[c, 0] > d2:
+            d2 = dmax[c, 0]
     if large_ids.shape[0] > 0:
         dl = _large_displacement(x, large_ids, large_x_ref, lx, ly)
         if dl + math.sqrt(d2) + d_small_at_large_build > skin_large:
@@ -566,7 +581,7 @@ def _must_rebuild(x, dmax, half_skin2, large_ids, large_x_ref, lx, ly, skin_larg
 
 @njit(cache=True, error_model="numpy")
 def advance(nsteps, x, v, w, F, T, D, inv_m, inv_I, radius, small, image, dt, gz, lx, ly, p,
-            lists, x_ref, skin, large_ids, large_start, large_index, large_x_ref, skin_large,
+            lists, x_ref, lim2, large_ids, large_start, large_index, large_x_ref, skin_large,
             d_small_at_large_build, work, acc, dmax, bad):
     """Run up to ``nsteps`` velocity-Verlet steps; stop when a list must be rebuilt.
 
@@ -575,8 +590,8 @@ def advance(nsteps, x, v, w, F, T, D, inv_m, inv_I, radius, small, image, dt, gz
 
     * DONE: all steps taken;
     * REBUILD / REBUILD_LARGE: after ``steps_done`` full steps, the next step's
-      kick and drift have been made and moved a small body more than skin/2
-      from its list position (or a large body out of its list's reach); the
+      kick and drift have been made and moved a small body k more than its half
+      skin sqrt(lim2[k]) from its list position (or a large body out of its list's reach); the
       caller rebuilds the list and completes the step with :func:`_force_kick`.
       Forces are therefore never evaluated on a stale list;
     * NONFINITE: a velocity became NaN or infinite.
@@ -586,17 +601,16 @@ def advance(nsteps, x, v, w, F, T, D, inv_m, inv_I, radius, small, image, dt, gz
     """
     if nsteps <= 0:
         return 0, DONE
-    half_skin2 = 0.25 * skin * skin
-    _kick_drift(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, small, dmax)
+    _kick_drift(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, small, dmax)
     for s in range(nsteps):
-        status = _must_rebuild(x, dmax, half_skin2, large_ids, large_x_ref, lx, ly, skin_large,
+        status = _must_rebuild(x, dmax, large_ids, large_x_ref, lx, ly, skin_large,
                                d_small_at_large_build)
         if status != DONE:
             return s, status
         last = s == nsteps - 1
         if _force_kick(x, v, w, F, T, D, inv_m, inv_I, radius, dt, gz, lx, ly, p, lists,
-                       large_ids, large_start, large_index, work, acc, bad, image, x_ref, small,
-                       dmax, not last):
+                       large_ids, large_start, large_index, work, acc, bad, image, x_ref, lim2,
+                       small, dmax, not last):
             return s + 1, NONFINITE
     return nsteps, DONE
 
@@ -670,7 +684,10 @@ class Simulation:
     state : the bodies (modified in place as the run goes)
     material : contact law parameters
     dt : time step [s] (default: :func:`granmech.timestep.default_timestep`)
-    skin : Verlet skin [m] (default 0.15 R)
+    skin : Verlet skin [m] of the grains near motion (default 0.4 R; it sets the cell size)
+    quiet_skin : skin [m] of the grains away from any motion (default 0.02 R;
+        ``skin`` for one skin for all): see :class:`granmech.neighbors.NeighborList`.
+        It changes which non-touching pairs are listed, never the forces.
     skin_large : skin of the large bodies' lists [m] (default 1 R)
     gravity : acceleration along z [m/s^2] (negative = downwards; default 0)
     held : optional (N,) boolean mask of bodies held fixed (a support: they feel
@@ -687,7 +704,8 @@ class Simulation:
     def __init__(self, state: State, material: Material, dt: float | None = None,
                  skin: float | None = None, skin_large: float | None = None,
                  gravity: float = 0.0, v_max: float | None = None, check: bool = True,
-                 held: np.ndarray | None = None, ledger: bool = True, _initialise: bool = True):
+                 held: np.ndarray | None = None, ledger: bool = True,
+                 quiet_skin: float | None = None, _initialise: bool = True):
         for name in ("x", "v", "omega"):
             bad = ~np.isfinite(getattr(state, name)).all(axis=1)
             if bad.any():
@@ -706,12 +724,16 @@ class Simulation:
         if not math.isfinite(gravity):
             raise ParameterError(f"gravity must be finite (m/s^2), got {gravity!r}")
         self.gravity = float(gravity)
-        self.skin = float(0.15 * R if skin is None else skin)
+        self.skin = float(SKIN_R * R if skin is None else skin)
         self.skin_large = float(1.0 * R if skin_large is None else skin_large)
         if not (0 < self.skin <= 2 * R):
             raise ParameterError(f"skin must lie in (0, 2R] = (0, {2 * R:.3g}] m, got {self.skin!r} m")
         if not (self.skin <= self.skin_large):
             raise ParameterError(f"skin_large ({self.skin_large:.3g} m) must be >= skin ({self.skin:.3g} m)")
+        self.quiet_skin = float(min(QUIET_SKIN_R * R, self.skin) if quiet_skin is None else quiet_skin)
+        if not (0 < self.quiet_skin <= self.skin):
+            raise ParameterError(f"quiet_skin must lie in (0, skin] = (0, {self.skin:.3g}] m, "
+                                 f"got {quiet_skin!r} m")
         self.params = material.kernel_params()
         self.inv_m = 1.0 / state.mass
         self.inv_I = 1.0 / state.inertia
@@ -725,7 +747,7 @@ class Simulation:
             self.inv_m[held] = 0.0
             self.inv_I[held] = 0.0
         self.nlist = NeighborList(state.radius, state.box, self.skin, self.skin_large,
-                                  nchunks=FORCE_CHUNKS)
+                                  nchunks=FORCE_CHUNKS, quiet_skin=self.quiet_skin)
         self.F = np.zeros((state.n, 3))
         self.T = np.zeros((state.n, 3))
         self.work = np.zeros(N_CHANNELS)
@@ -735,7 +757,7 @@ class Simulation:
         self.seconds = {"stepping": 0.0, "lists": 0.0}
         self.D = np.zeros((state.n, N_LEDGER if self.ledger else 0))
         self._acc = np.zeros((NCHUNKS, N_CHANNELS))
-        self._dmax = np.zeros(NCHUNKS)
+        self._dmax = np.zeros((NCHUNKS, 2))
         self._bad = np.zeros(NCHUNKS, np.int64)
         self._d_small_at_large_build = 0.0
         self.e0 = None
@@ -755,15 +777,17 @@ class Simulation:
                 x_large_build: np.ndarray, F: np.ndarray, T: np.ndarray, D: np.ndarray,
                 work: np.ndarray,
                 builds: int, large_builds: int, d_small_at_large_build: float,
-                **kwargs) -> "Simulation":
+                half_skin: np.ndarray | None = None, **kwargs) -> "Simulation":
         """A simulation continuing bit for bit from a checkpoint.
 
-        The lists are rebuilt from the positions of their last builds (so that
-        they hold the same pairs in the same order), the forces and the work
-        are the stored ones, and the build counters are restored (they decide
-        when the bodies are next reordered)."""
+        The lists are rebuilt from the positions of their last builds and the
+        per-body half skins of that build (``half_skin``; checkpoints written
+        before per-body skins existed have none: skin/2 for all, as those runs
+        had), so that they hold the same pairs in the same order; the forces
+        and the work are the stored ones, and the build counters are restored
+        (they decide when the bodies are next reordered)."""
         sim = cls(state, material, dt=dt, _initialise=False, **kwargs)
-        sim.nlist.replay(x_ref, x_large_build, state.radius, builds, large_builds)
+        sim.nlist.replay(x_ref, x_large_build, state.radius, builds, large_builds, half_skin)
         sim._d_small_at_large_build = float(d_small_at_large_build)
         sim.F[...] = F
         sim.T[...] = T
@@ -774,24 +798,28 @@ class Simulation:
         return sim
 
     # ----------------------------------------------------------- lists, forces
-    def rebuild(self) -> None:
-        """Rebuild all neighbour lists at the current positions.
+    def rebuild(self, uniform: bool = False) -> None:
+        """Rebuild all neighbour lists at the current positions (with ``uniform``
+        every small body gets the full skin, else see ``quiet_skin``).
 
         Every ``SORT_EVERY``-th build first reorders the bodies in cell order
         (large bodies last) so that neighbours are close in memory; body order is
         therefore internal -- use ``state.ids`` to follow a body."""
-        if self.nlist.stats.builds % SORT_EVERY == 0:
-            perm = self.nlist.spatial_order(self.state.x)
+        nl = self.nlist
+        if nl.stats.builds % SORT_EVERY == 0:
+            perm = nl.spatial_order(self.state.x)
             if np.any(perm != np.arange(len(perm))):
                 self._permute(perm)
-        self.nlist.build(self.state.x, self.state.radius)
+        nl.build(self.state.x, self.state.radius,
+                 np.full(self.state.n, 0.5 * self.skin) if uniform else None)
         self._d_small_at_large_build = 0.0
 
     def _permute(self, perm: np.ndarray) -> None:
         for name in ARRAY_FIELDS:
             arr = getattr(self.state, name)
             arr[...] = arr[perm]
-        for arr in (self.F, self.T, self.D, self.inv_m, self.inv_I):
+        # x_ref too: the next build compares the positions with it (quiet_skin)
+        for arr in (self.F, self.T, self.D, self.inv_m, self.inv_I, self.nlist.x_ref):
             arr[...] = arr[perm]
         self.nlist.set_radii(self.state.radius)
 
@@ -819,28 +847,33 @@ class Simulation:
             raise ValueError("nsteps must be >= 0")
         s, nl, b = self.state, self.nlist, self.state.box
         left = int(nsteps)
-        rebuilt_before = False
+        rebuilt_before = False      # the last stop was a small-list rebuild
+        full_before = False         # ... which gave every body the full skin
         clock = time.perf_counter
         while left > 0:
             large_ref = getattr(nl, "large_x_ref", _NO_LARGE)
             t0 = clock()
             done, status = advance(left, s.x, s.v, s.omega, self.F, self.T, self.D, self.inv_m,
                                    self.inv_I, s.radius, nl.small, s.image, self.dt, self.gravity,
-                                   b.lx, b.ly, self.params, nl.kernel_lists(), nl.x_ref, self.skin,
+                                   b.lx, b.ly, self.params, nl.kernel_lists(), nl.x_ref, nl.lim2,
                                    nl.large_ids, nl.large_start, nl.large_index, large_ref, self.skin_large, self._d_small_at_large_build,
                                    self.work, self._acc, self._dmax, self._bad)
             t1 = clock()
             self.seconds["stepping"] += t1 - t0
-            if status == REBUILD and done == 0 and rebuilt_before:
+            # a body beyond its half skin again right after a build: once more with
+            # the full skin for all; if even that is crossed in one step, stop
+            uniform = status == REBUILD and done == 0 and rebuilt_before
+            if uniform and full_before:
                 vmax = float(np.sqrt(np.einsum("ij,ij->i", s.v, s.v)).max())
                 raise SimulationError(
                     f"a body moved more than skin/2 = {0.5 * self.skin:.3g} m in one step at step {s.step} "
                     f"(t = {s.time:.4g} s; largest speed {vmax:.3g} m/s): the run is unstable. Reduce dt "
                     f"(now {self.dt:.3g} s), or check the initial state (overlaps, speeds)")
             rebuilt_before = status == REBUILD
+            full_before = rebuilt_before and (uniform or nl.quiet_skin == nl.skin)
             if status == REBUILD or status == REBUILD_LARGE:
                 if status == REBUILD:
-                    self.rebuild()
+                    self.rebuild(uniform=uniform)
                 else:
                     self._rebuild_large()
                 t2 = clock()
@@ -848,8 +881,8 @@ class Simulation:
                 bad = _force_kick(s.x, s.v, s.omega, self.F, self.T, self.D, self.inv_m, self.inv_I,
                                   s.radius, self.dt, self.gravity, b.lx, b.ly, self.params,
                                   nl.kernel_lists(), nl.large_ids, nl.large_start, nl.large_index,
-                                  self.work, self._acc, self._bad, s.image, nl.x_ref, nl.small,
-                                  self._dmax, False)
+                                  self.work, self._acc, self._bad, s.image, nl.x_ref, nl.lim2,
+                                  nl.small, self._dmax, False)
                 self.seconds["stepping"] += clock() - t2
                 done += 1
                 status = NONFINITE if bad else DONE

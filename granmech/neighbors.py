@@ -128,8 +128,9 @@ def _wrap_cell(c, n):
 
 
 @njit(cache=True, inline="always")
-def _scan_range(i, x, radius, skin, lx, ly, cell_items, q0, q1, index, base, cnt, cap, jmin):
-    """Append to row i every body j >= jmin of cell_items[q0:q1] within the cutoff."""
+def _scan_range(i, x, radius, hs, lx, ly, cell_items, q0, q1, index, base, cnt, cap, jmin):
+    """Append to row i every body j >= jmin of cell_items[q0:q1] within the
+    cutoff r_i + r_j + hs_i + hs_j (hs: per-body half skins)."""
     for q in range(q0, q1):
         j = cell_items[q]
         if j < jmin or j == i:
@@ -137,7 +138,7 @@ def _scan_range(i, x, radius, skin, lx, ly, cell_items, q0, q1, index, base, cnt
         dx = minimum_image(x[i, 0] - x[j, 0], lx)
         dy = minimum_image(x[i, 1] - x[j, 1], ly)
         dz = x[i, 2] - x[j, 2]
-        rc = radius[i] + radius[j] + skin
+        rc = radius[i] + radius[j] + hs[i] + hs[j]
         if dx * dx + dy * dy + dz * dz < rc * rc:
             if cnt < cap:
                 index[base + cnt] = j
@@ -146,20 +147,20 @@ def _scan_range(i, x, radius, skin, lx, ly, cell_items, q0, q1, index, base, cnt
 
 
 @njit(cache=True, inline="always")
-def _scan_row(i, x, radius, skin, lx, ly, cell_items, cell_start, row, cx, nx, index, base, cnt, cap):
+def _scan_row(i, x, radius, hs, lx, ly, cell_items, cell_start, row, cx, nx, index, base, cnt, cap):
     """Scan the three cells cx-1..cx+1 of one row of cells (periodic in x), all partners."""
     if 0 < cx < nx - 1:
-        return _scan_range(i, x, radius, skin, lx, ly, cell_items, cell_start[row + cx - 1],
+        return _scan_range(i, x, radius, hs, lx, ly, cell_items, cell_start[row + cx - 1],
                            cell_start[row + cx + 2], index, base, cnt, cap, 0)
     for ox in (-1, 0, 1):
         cc = row + _wrap_cell(cx + ox, nx)
-        cnt = _scan_range(i, x, radius, skin, lx, ly, cell_items, cell_start[cc], cell_start[cc + 1],
+        cnt = _scan_range(i, x, radius, hs, lx, ly, cell_items, cell_start[cc], cell_start[cc + 1],
                           index, base, cnt, cap, 0)
     return cnt
 
 
 @njit(cache=True, parallel=True)
-def _verlet_rows(x, radius, skin, lx, ly, nx, ny, nz, cell_start, cell_items, cell_xyz,
+def _verlet_rows(x, radius, hs, lx, ly, nx, ny, nz, cell_start, cell_items, cell_xyz,
                  index, count, cap):
     """Fill the fixed-width rows (width ``cap``) of the half Verlet list.
 
@@ -183,18 +184,18 @@ def _verlet_rows(x, radius, skin, lx, ly, nx, ny, nz, cell_start, cell_items, ce
         cnt = 0
         if stencil:
             own = (cz * ny + cy) * nx + cx
-            cnt = _scan_range(i, x, radius, skin, lx, ly, cell_items, cell_start[own],
+            cnt = _scan_range(i, x, radius, hs, lx, ly, cell_items, cell_start[own],
                               cell_start[own + 1], index, base, cnt, cap, i + 1)
             nxt = (cz * ny + cy) * nx + _wrap_cell(cx + 1, nx)
-            cnt = _scan_range(i, x, radius, skin, lx, ly, cell_items, cell_start[nxt],
+            cnt = _scan_range(i, x, radius, hs, lx, ly, cell_items, cell_start[nxt],
                               cell_start[nxt + 1], index, base, cnt, cap, 0)
             row = (cz * ny + _wrap_cell(cy + 1, ny)) * nx
-            cnt = _scan_row(i, x, radius, skin, lx, ly, cell_items, cell_start, row, cx, nx,
+            cnt = _scan_row(i, x, radius, hs, lx, ly, cell_items, cell_start, row, cx, nx,
                             index, base, cnt, cap)
             zz = _wrap_cell(cz + 1, nz)
             for oy in (-1, 0, 1):
                 row = (zz * ny + _wrap_cell(cy + oy, ny)) * nx
-                cnt = _scan_row(i, x, radius, skin, lx, ly, cell_items, cell_start, row, cx, nx,
+                cnt = _scan_row(i, x, radius, hs, lx, ly, cell_items, cell_start, row, cx, nx,
                                 index, base, cnt, cap)
         else:
             for oz in range(-1 if nz >= 3 else 0, 2 if nz >= 2 else 1):
@@ -204,9 +205,53 @@ def _verlet_rows(x, radius, skin, lx, ly, nx, ny, nz, cell_start, cell_items, ce
                     row = (zz * ny + yy) * nx
                     for ox in range(-1 if nx >= 3 else 0, 2 if nx >= 2 else 1):
                         cc = row + _wrap_cell(cx + ox, nx)
-                        cnt = _scan_range(i, x, radius, skin, lx, ly, cell_items, cell_start[cc],
+                        cnt = _scan_range(i, x, radius, hs, lx, ly, cell_items, cell_start[cc],
                                           cell_start[cc + 1], index, base, cnt, cap, i + 1)
         count[i] = cnt
+
+
+@njit(cache=True)
+def _adaptive_half_skins(x, x_ref, radius, small, large_ids, lx, ly, nx, ny, nz, cell_xyz, moved,
+                         reach_large, hs_quiet, hs_full, hs):
+    """Per-body half skins [m] for the next list: hs_full near motion, hs_quiet elsewhere.
+
+    A small body is *moving* if it moved more than ``moved`` since the last
+    build (x_ref); every small body in the 27 cells around a moving one, or
+    within ``reach_large`` of the surface of a large body, gets ``hs_full``,
+    the others ``hs_quiet``.  Large bodies get ``hs_full`` (unused: their
+    lists have their own skin).  This only decides which pairs are listed;
+    the rebuild criterion (a body moved more than its own half skin) keeps
+    the list complete whatever the choice."""
+    n = x.shape[0]
+    active = np.zeros(nx * ny * nz, np.bool_)
+    m2 = moved * moved
+    for i in range(n):
+        if not small[i]:
+            continue
+        dx = minimum_image(x[i, 0] - x_ref[i, 0], lx)
+        dy = minimum_image(x[i, 1] - x_ref[i, 1], ly)
+        dz = x[i, 2] - x_ref[i, 2]
+        if dx * dx + dy * dy + dz * dz > m2:
+            for oz in (-1, 0, 1):
+                zz = _wrap_cell(cell_xyz[i, 2] + oz, nz)
+                for oy in (-1, 0, 1):
+                    yy = _wrap_cell(cell_xyz[i, 1] + oy, ny)
+                    for ox in (-1, 0, 1):
+                        active[(zz * ny + yy) * nx + _wrap_cell(cell_xyz[i, 0] + ox, nx)] = True
+    for i in range(n):
+        if not small[i]:
+            hs[i] = hs_full
+            continue
+        a = active[(cell_xyz[i, 2] * ny + cell_xyz[i, 1]) * nx + cell_xyz[i, 0]]
+        for b in range(large_ids.shape[0]):
+            k = large_ids[b]
+            dx = minimum_image(x[i, 0] - x[k, 0], lx)
+            dy = minimum_image(x[i, 1] - x[k, 1], ly)
+            dz = x[i, 2] - x[k, 2]
+            rc = radius[i] + radius[k] + reach_large
+            if dx * dx + dy * dy + dz * dz < rc * rc:
+                a = True
+        hs[i] = hs_full if a else hs_quiet
 
 
 @njit(cache=True, inline="always")
@@ -349,20 +394,35 @@ class NeighborList:
     ----------
     radius : (N,) radii [m]
     box : :class:`granmech.state.Box`
-    skin : Verlet skin of the small-small list [m]
+    skin : Verlet skin of the small-small list [m]: the largest per-body skin
+        (it sets the cell size)
     skin_large : skin of the large bodies' candidate lists [m]
     small_radius : bodies with a radius above it are "large" [m]
         (default: 1.5 x the smallest radius)
     nchunks : number of body ranges of the threaded force loop
+    quiet_skin : skin [m] of the bodies away from any motion (default: ``skin``,
+        one skin for all).  Each small body k has its own half skin h_k; a pair
+        is listed when its gap is below h_i + h_j, and the list stays complete
+        as long as no body moved more than its own h_k (the integrator's
+        rebuild test).  With ``quiet_skin < skin`` every build after the first
+        gives h_k = skin/2 to the bodies near motion (see
+        :func:`_adaptive_half_skins`) and quiet_skin/2 to the rest: a resting
+        target then lists few pairs that are not in contact, while the moving
+        bodies keep the full skin and set the rebuild interval.
     """
 
     def __init__(self, radius: np.ndarray, box, skin: float, skin_large: float | None = None,
-                 small_radius: float | None = None, nchunks: int = 16):
+                 small_radius: float | None = None, nchunks: int = 16,
+                 quiet_skin: float | None = None):
         radius = np.asarray(radius, dtype=np.float64)
         if skin <= 0:
             raise ValueError(f"skin must be a positive length in m, got {skin!r}")
         self.box = box
         self.skin = float(skin)
+        self.quiet_skin = float(skin if quiet_skin is None else quiet_skin)
+        if not (0 < self.quiet_skin <= self.skin):
+            raise ValueError(f"quiet_skin must lie in (0, skin] = (0, {self.skin:.3g}] m, "
+                             f"got {quiet_skin!r} m")
         self.skin_large = float(skin_large if skin_large is not None else skin)
         rmin = float(radius.min()) if len(radius) else 1.0
         self.small_radius = float(small_radius if small_radius is not None else 1.5 * rmin)
@@ -394,6 +454,9 @@ class NeighborList:
         self.large_start = np.zeros(len(self.large_ids) + 1, np.int64)
         self.large_index = np.empty(0, np.int32)
         self.x_ref = np.zeros((len(radius), 3))
+        #: per-body half skin h_k of the last build [m], and h_k^2 (the rebuild test)
+        self.half_skin = np.full(len(radius), 0.5 * self.skin)
+        self.lim2 = self.half_skin ** 2
         self.x_large_build = None
         self.stats = NeighborStats()
 
@@ -433,17 +496,34 @@ class NeighborList:
         order = items[np.argsort(key, kind="stable")]
         return np.concatenate([order.astype(np.int64), self.large_ids])
 
-    def build(self, x: np.ndarray, radius: np.ndarray) -> None:
-        """Rebuild the grid, the Verlet list and the large bodies' lists at positions x [m]."""
+    def build(self, x: np.ndarray, radius: np.ndarray, half_skin: np.ndarray | None = None) -> None:
+        """Rebuild the grid, the Verlet list and the large bodies' lists at positions x [m].
+
+        ``half_skin`` (N,) [m] imposes the per-body half skins (a replay);
+        by default they are chosen as described in the class docstring, from
+        the displacements since the previous build (``x_ref``)."""
         zmin, nz, cell_start, cell_items, cell_xyz = self.bin(x)
         b = self.box
         n = len(radius)
+        if len(self.half_skin) != n:
+            self.half_skin = np.full(n, 0.5 * self.skin)
+            self.lim2 = self.half_skin ** 2
+        if half_skin is not None:
+            self.half_skin[:] = half_skin
+        elif self.quiet_skin < self.skin and self.stats.builds > 0 and len(self.x_ref) == n:
+            _adaptive_half_skins(x, self.x_ref, radius, self.small, self.large_ids, b.lx, b.ly,
+                                 self.nx, self.ny, nz, cell_xyz, 0.25 * self.quiet_skin,
+                                 self.skin_large + 2.0 * self.cs_z, 0.5 * self.quiet_skin,
+                                 0.5 * self.skin, self.half_skin)
+        else:
+            self.half_skin[:] = 0.5 * self.skin
+        np.multiply(self.half_skin, self.half_skin, out=self.lim2)
         if len(self.count) != n:
             self.count = np.zeros(n, np.int32)
         while True:
             if len(self.index) < n * self.cap:
                 self.index = np.empty(n * self.cap, np.int32)
-            _verlet_rows(x, radius, self.skin, b.lx, b.ly, self.nx, self.ny, nz, cell_start,
+            _verlet_rows(x, radius, self.half_skin, b.lx, b.ly, self.nx, self.ny, nz, cell_start,
                          cell_items, cell_xyz, self.index, self.count, self.cap)
             need = int(self.count.max(initial=0))
             if need <= self.cap:
@@ -473,11 +553,13 @@ class NeighborList:
         self.stats.cells = self.nx * self.ny * nz
 
     def replay(self, x_ref: np.ndarray, x_large_build: np.ndarray | None, radius: np.ndarray,
-               builds: int, large_builds: int) -> None:
-        """Rebuild the lists from the positions of their last builds, so that
-        they hold the same pairs in the same order (a resume, or undoing a
-        timing build), and set the build counters."""
-        self.build(np.ascontiguousarray(x_ref), radius)
+               builds: int, large_builds: int, half_skin: np.ndarray | None = None) -> None:
+        """Rebuild the lists from the positions of their last builds and their
+        per-body half skins (default: skin/2 for all, as runs without
+        ``quiet_skin`` had), so that they hold the same pairs in the same order
+        (a resume, or undoing a timing build), and set the build counters."""
+        hs = np.full(len(radius), 0.5 * self.skin) if half_skin is None else half_skin
+        self.build(np.ascontiguousarray(x_ref), radius, half_skin=hs)
         if x_large_build is not None and len(self.large_ids):
             self._build_large(np.ascontiguousarray(x_large_build), radius)
         self.stats.builds, self.stats.large_builds = int(builds), int(large_builds)
@@ -519,12 +601,16 @@ class NeighborList:
         return np.unique(allp, axis=0)
 
 
-def brute_force_pairs(x: np.ndarray, radius: np.ndarray, box, cutoff_extra: float) -> np.ndarray:
-    """All pairs (i < j) with minimum-image distance < r_i + r_j + cutoff_extra (reference)."""
+def brute_force_pairs(x: np.ndarray, radius: np.ndarray, box, cutoff_extra: float = 0.0,
+                      half_skin: np.ndarray | None = None) -> np.ndarray:
+    """All pairs (i < j) with minimum-image distance < r_i + r_j + cutoff_extra
+    (+ h_i + h_j with per-body half skins ``half_skin``) (reference)."""
     d = x[:, None, :] - x[None, :, :]
     d[..., 0] -= box.lx * np.floor(d[..., 0] / box.lx + 0.5)
     d[..., 1] -= box.ly * np.floor(d[..., 1] / box.ly + 0.5)
     r2 = np.einsum("ijk,ijk->ij", d, d)
     rc = radius[:, None] + radius[None, :] + cutoff_extra
+    if half_skin is not None:
+        rc = rc + half_skin[:, None] + half_skin[None, :]
     i, j = np.nonzero(np.triu(r2 < rc * rc, k=1))
     return np.stack([i, j], axis=1).astype(np.int64)

@@ -18,7 +18,8 @@ import pytest
 
 from conftest import (approx, R0, angular_momentum, delta_equ, fcc_cluster, hertz_time, jittered_cubic_cluster,
                       kinetic_energy, reduced_modulus, reduced_radius, sphere_mass)
-from granmech.integrator import Simulation, SimulationError
+from granmech.integrator import SKIN_R, Simulation, SimulationError
+from granmech.neighbors import brute_force_pairs
 from granmech.material import ETA_DT_LIMITS, Material, ParameterError
 from granmech.state import Box, State
 from granmech.timestep import check_timestep, default_timestep
@@ -36,12 +37,13 @@ def by_id(state, arr):
 # ====================================================================== shared runs
 @pytest.fixture(scope="module")
 def periodic_run():
-    """The loose jittered-cubic cluster, periodic in x, y, 1000 steps at the default dt."""
+    """The loose jittered-cubic cluster, periodic in x, y, 1000 steps at the default dt
+    (with a 0.15 R skin, so that the lists are rebuilt during the run)."""
     st = jittered_cubic_cluster(MAT, periodic=True)
     p0 = (st.mass[:, None] * st.v).sum(axis=0)
     pscale = float(np.sum(st.mass * np.linalg.norm(st.v, axis=1)))
     ke0 = kinetic_energy(st)
-    sim = Simulation(st, MAT)
+    sim = Simulation(st, MAT, skin=0.15 * R0)
     cc0 = sim.contact_counts()
     z0 = st.x[:, 2].copy()            # in the engine's body order at the time of cc0
     e0 = sim.energies()
@@ -181,7 +183,7 @@ def test_bit_identical_with_1_and_2_threads(restore_threads):
     for nthreads in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
         numba.set_num_threads(nthreads)
         st = jittered_cubic_cluster(MAT, periodic=True, seed=3)
-        sim = Simulation(st, MAT)
+        sim = Simulation(st, MAT, skin=0.15 * R0)     # a small skin: rebuilds in the run
         sim.run(700)
         assert sim.nlist.stats.builds >= 2
         out.append((by_id(st, st.x), by_id(st, st.v), by_id(st, st.omega), by_id(st, st.image),
@@ -215,6 +217,30 @@ def test_restore_from_a_checkpoint_with_15_ledger_components():
     np.testing.assert_allclose(sim2.work, sim.work, rtol=1e-12, atol=0.0)
 
 
+def test_restore_replays_per_body_skins():
+    """A checkpoint taken while quiet and full skins are both in use resumes bit
+    for bit with its half skins; one without them (older files) resumes with
+    the full skin for all, on the same trajectory to round-off."""
+    st = _impact_on_fcc_block()
+    sim = Simulation(st, MAT)
+    sim.run(150)
+    nl = sim.nlist
+    assert np.unique(nl.half_skin[nl.small]).size == 2
+    ck = (sim.dt, nl.x_ref.copy(), nl.x_large_build.copy(), sim.F.copy(), sim.T.copy(),
+          sim.D.copy(), sim.work.copy(), nl.stats.builds, nl.stats.large_builds,
+          sim._d_small_at_large_build)
+    st2, st3 = st.copy(), st.copy()
+    sim2 = Simulation.restore(st2, MAT, *ck, half_skin=nl.half_skin.copy())
+    sim3 = Simulation.restore(st3, MAT, *ck)
+    assert np.array_equal(sim2.nlist.pairs(), nl.pairs())
+    assert np.all(sim3.nlist.half_skin == 0.5 * sim3.skin)
+    for s in (sim, sim2, sim3):
+        s.run(300)
+    assert np.array_equal(st.x, st2.x) and np.array_equal(st.v, st2.v)
+    assert np.array_equal(sim.work, sim2.work)
+    np.testing.assert_allclose(by_id(st3, st3.x), by_id(st, st.x), rtol=0, atol=1e-9 * R0)
+
+
 def test_list_rebuilt_when_a_grain_moves_half_the_skin():
     """One grain flies at v = 1 m/s past a resting one: the Verlet list is rebuilt each time its
     displacement since the last build exceeds skin/2, i.e. every k = floor(skin/(2 v dt)) + 1 steps."""
@@ -225,7 +251,7 @@ def test_list_rebuilt_when_a_grain_moves_half_the_skin():
     st.v[0] = [0, 0, v]
     sim = Simulation(st, MAT)
     skin = sim.skin
-    assert skin == approx(0.15 * R0)
+    assert skin == approx(SKIN_R * R0)
     k = math.floor(skin / 2 / (v * DT0)) + 1
     assert sim.nlist.stats.builds == 1
     sim.run(k - 1)
@@ -239,6 +265,58 @@ def test_list_rebuilt_when_a_grain_moves_half_the_skin():
     sim2 = Simulation(st2, MAT)
     sim2.run(3 * k)
     assert sim2.nlist.stats.builds == 1
+
+
+def _impact_on_fcc_block():
+    """A resting FCC block (every bond at delta_equ) hit by a grain at 20 m/s and
+    by a 2R body at 10 m/s from above."""
+    st = fcc_cluster(MAT, cells=(5, 5, 3))
+    top = st.x[:, 2].max()
+    x = np.vstack([st.x, [[0.3 * st.box.lx, 0.4 * st.box.ly, top + 2.05 * R0],
+                          [0.7 * st.box.lx, 0.6 * st.box.ly, top + 3.1 * R0]]])
+    radius = np.concatenate([st.radius, [R0, 2 * R0]])
+    box = Box(st.box.lx, st.box.ly, 0.0, top + 6 * R0)
+    st2 = State.from_positions(x, box, MAT, radius=radius)
+    st2.v[-2] = [0.0, 0.0, -20.0]
+    st2.v[-1] = [0.0, 0.0, -10.0]
+    return st2
+
+
+def test_quiet_skins_never_miss_a_contact():
+    """With per-body skins (the default quiet_skin), at every step of an impact
+    on a resting block every touching pair is in the lists (brute force over
+    all pairs)."""
+    st = _impact_on_fcc_block()
+    sim = Simulation(st, MAT)
+    nl = sim.nlist
+    assert sim.quiet_skin < sim.skin
+    mixed = False
+    for step in range(500):
+        sim.run(1)
+        touching = brute_force_pairs(st.x, st.radius, st.box, 0.0)
+        listed = {tuple(p) for p in nl.pairs().tolist()}
+        missing = [tuple(p) for p in touching.tolist() if tuple(p) not in listed]
+        assert not missing, f"step {step}: touching pairs not listed: {missing[:5]}"
+        h = nl.half_skin[nl.small]
+        mixed |= bool(np.any(h == 0.5 * sim.quiet_skin) and np.any(h == 0.5 * sim.skin))
+    assert mixed                                   # both kinds of skin were in use
+    assert nl.stats.builds > 3
+
+
+def test_quiet_skins_give_the_same_trajectory():
+    """quiet_skin only changes which non-touching pairs are listed: the run
+    agrees with the one-skin run (to round-off of a different body order)."""
+    runs = []
+    for quiet in (None, SKIN_R * R0):
+        st = _impact_on_fcc_block()
+        sim = Simulation(st, MAT, quiet_skin=quiet)
+        sim.run(600)
+        runs.append((by_id(st, st.x), by_id(st, st.v), sim.work.copy(), sim.nlist.stats.builds))
+    (xa, va, wa, ba), (xb, vb, wb, bb) = runs
+    np.testing.assert_allclose(xa, xb, rtol=0, atol=1e-9 * R0)
+    np.testing.assert_allclose(va, vb, rtol=0, atol=1e-9 * 20.0)
+    np.testing.assert_allclose(wa, wb, rtol=1e-9, atol=1e-12 * abs(wb).max())
+    assert wa.sum() > 0
 
 
 def test_large_body_list_rebuilt_when_it_moves_its_skin():

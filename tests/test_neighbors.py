@@ -270,3 +270,104 @@ def test_spatial_order_is_a_morton_curve_of_the_cells():
 
     codes = [code(cxyz[i]) for i in perm[:-1]]
     assert codes == sorted(codes)
+
+
+# ============================================================ per-body skins
+def min_image(d, box):
+    """Minimum-image separations (periodic in x and y)."""
+    d = d.copy()
+    d[:, 0] -= box.lx * np.round(d[:, 0] / box.lx)
+    d[:, 1] -= box.ly * np.round(d[:, 1] / box.ly)
+    return d
+
+
+def reference_pairs_per_body(x, radius, box, half_skin, skin_large, small_radius):
+    """All i < j with minimum-image distance below r_i + r_j + h_i + h_j
+    (small-small; h: per-body half skins) or r_i + r_j + skin_large (a pair
+    with a large body)."""
+    n = len(x)
+    small = radius <= small_radius
+    out = []
+    for i in range(n):
+        d = x[i + 1:] - x[i]
+        d[:, 0] -= box.lx * np.round(d[:, 0] / box.lx)
+        d[:, 1] -= box.ly * np.round(d[:, 1] / box.ly)
+        dist2 = np.einsum("ij,ij->i", d, d)
+        extra = np.where(small[i] & small[i + 1:], half_skin[i] + half_skin[i + 1:], skin_large)
+        rc = radius[i] + radius[i + 1:] + extra
+        for j in np.flatnonzero(dist2 < rc * rc):
+            out.append((i, i + 1 + j))
+    return np.array(sorted(out), dtype=np.int64).reshape(-1, 2)
+
+
+@pytest.mark.parametrize("seed", [5, 6])
+def test_per_body_half_skins(seed):
+    """Each small body k has its own half skin h_k: a pair is listed when its
+    gap is below h_i + h_j (the large bodies keep skin_large)."""
+    rng = np.random.default_rng(seed)
+    box = Box(lx=20 * R, ly=18 * R, zlo=0.0, zhi=15 * R)
+    x = rng.uniform(0, 1, (700, 3)) * [box.lx, box.ly, box.zhi]
+    x = np.concatenate([x, faces_and_edges(box, rng, 20)])
+    radius = np.full(len(x), R)
+    radius[3] = 3 * R
+    skin, skin_large = 0.4 * R, 1.0 * R
+    hs = rng.choice([0.01 * R, 0.2 * R], len(x)) * rng.uniform(0.5, 1.0, len(x))
+    nl = NeighborList(radius, box, skin, skin_large, quiet_skin=0.02 * R)
+    nl.build(x, radius, half_skin=hs)
+    assert np.array_equal(nl.half_skin, hs) and np.array_equal(nl.lim2, hs * hs)
+    ref = reference_pairs_per_body(x, radius, box, hs, skin_large, 1.5 * R)
+    assert len(ref) > 300
+    assert as_set(nl.pairs()) == as_set(ref)
+    small = radius <= 1.5 * R
+    ss = ref[small[ref[:, 0]] & small[ref[:, 1]]]
+    assert as_set(brute_force_pairs(x[small], radius[small], box, half_skin=hs[small])) == \
+        as_set(np.searchsorted(np.flatnonzero(small), ss))
+    # the uniform choice h = skin/2 is the one-skin list
+    nl.build(x, radius, half_skin=np.full(len(x), skin / 2))
+    assert as_set(nl.pairs()) == as_set(reference_pairs(x, radius, box, skin, skin_large, 1.5 * R))
+
+
+def test_adaptive_half_skins_follow_the_motion():
+    """After a build, the next one gives the full half skin skin/2 to the grains
+    within one cell of a grain that moved more than quiet_skin/4, and to those
+    near the large body; quiet_skin/2 to the rest.  The list is that of these
+    half skins."""
+    rng = np.random.default_rng(11)
+    box = Box(lx=30 * R, ly=30 * R, zlo=0.0, zhi=20 * R)
+    x = rng.uniform(0, 1, (900, 3)) * [box.lx, box.ly, box.zhi]
+    radius = np.full(len(x), R)
+    radius[0] = 3 * R
+    x[0] = [5 * R, 5 * R, 15 * R]
+    skin, quiet, skin_large = 0.4 * R, 0.02 * R, 1.0 * R
+    nl = NeighborList(radius, box, skin, skin_large, quiet_skin=quiet)
+    nl.build(x, radius)
+    assert np.all(nl.half_skin == skin / 2)        # the first build: no history
+    nl.build(x, radius)                            # nothing moved: quiet except near the large body
+    d_large = np.linalg.norm(min_image(x - x[0], box), axis=1)
+    near_large = d_large < radius + 3 * R + skin_large + 2 * nl.cs_z
+    assert np.all(nl.half_skin[near_large] == skin / 2)
+    assert np.all(nl.half_skin[~near_large] == quiet / 2)
+    # one grain far from the large body moves 0.3 quiet_skin, another 0.2 quiet_skin
+    far = np.flatnonzero(~near_large & (x[:, 2] > 3 * R) & (x[:, 2] < 17 * R)
+                         & (np.abs(x[:, 0] - 20 * R) < 5 * R) & (np.abs(x[:, 1] - 20 * R) < 5 * R))
+    k, k2 = far[0], far[-1]
+    x2 = x.copy()
+    x2[k, 2] += 0.3 * quiet
+    x2[k2, 2] += 0.2 * quiet
+    nl.build(x2, radius)
+    dk = np.abs(min_image(x2 - x2[k], box))
+    cell = np.array([nl.cs_x, nl.cs_y, nl.cs_z])
+    surely_near = np.all(dk < cell, axis=1)              # in one of the 27 cells around k's
+    surely_far = np.any(dk > 2 * cell, axis=1)           # outside them
+    assert np.all(nl.half_skin[surely_near] == skin / 2)
+    assert surely_near.sum() >= 3
+    assert np.all(nl.half_skin[surely_far & ~near_large] == quiet / 2)   # k2 (0.2 < 1/4) is quiet
+    assert nl.half_skin[k2] == quiet / 2 or not surely_far[k2]
+    ref = reference_pairs_per_body(x2, radius, box, nl.half_skin, skin_large, 1.5 * R)
+    assert as_set(nl.pairs()) == as_set(ref)
+
+
+def test_quiet_skin_is_validated():
+    with pytest.raises(ValueError, match="quiet_skin"):
+        NeighborList(np.full(3, R), Box(lx=10 * R, ly=10 * R, zlo=0, zhi=10 * R), 0.15 * R,
+                     quiet_skin=0.2 * R)
