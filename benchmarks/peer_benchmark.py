@@ -110,10 +110,10 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=2, help="granmech threads")
     ap.add_argument("--np", type=int, default=2, dest="np_ranks", help="LAMMPS MPI ranks")
     ap.add_argument("--neighbor", choices=("bin", "multi"), default="bin")
-    ap.add_argument("--lammps-skin", default="0.15,0.4",
+    ap.add_argument("--lammps-skin", default="0.4,0.7",
                     help="LAMMPS neighbour skins [R], comma-separated: each round runs LAMMPS "
                          "with each and compares with the fastest (LAMMPS has one skin for all "
-                         "atoms; on this workload 0.15-0.4 R are equally fast within the noise)")
+                         "atoms; on this workload 0.4-0.7 R were its fastest: benchmarks/README.md)")
     ap.add_argument("--processors", default=None, help="LAMMPS processors grid, e.g. '2 1 1'")
     ap.add_argument("--max-busy", type=float, default=0.15)
     ap.add_argument("--force", action="store_true", help="run (flagged) even when the machine is busy")

@@ -53,6 +53,15 @@ def minimum_image(d, L):
     return d
 
 
+@njit(cache=True, inline="always")
+def _closer_than(x, i, j, rc, lx, ly):
+    """Whether bodies i and j are closer than rc [m] (minimum image in x, y)."""
+    dx = minimum_image(x[i, 0] - x[j, 0], lx)
+    dy = minimum_image(x[i, 1] - x[j, 1], ly)
+    dz = x[i, 2] - x[j, 2]
+    return dx * dx + dy * dy + dz * dz < rc * rc
+
+
 @njit(cache=True)
 def _bin_cells(x, small, lx, ly, zmin, cs_x, cs_y, cs_z, nx, ny, nz):
     """Counting sort of the small bodies into cells (index (cz*ny + cy)*nx + cx).
@@ -245,11 +254,7 @@ def _adaptive_half_skins(x, x_ref, radius, small, large_ids, lx, ly, nx, ny, nz,
         a = active[(cell_xyz[i, 2] * ny + cell_xyz[i, 1]) * nx + cell_xyz[i, 0]]
         for b in range(large_ids.shape[0]):
             k = large_ids[b]
-            dx = minimum_image(x[i, 0] - x[k, 0], lx)
-            dy = minimum_image(x[i, 1] - x[k, 1], ly)
-            dz = x[i, 2] - x[k, 2]
-            rc = radius[i] + radius[k] + reach_large
-            if dx * dx + dy * dy + dz * dz < rc * rc:
+            if _closer_than(x, i, k, radius[i] + radius[k] + reach_large, lx, ly):
                 a = True
         hs[i] = hs_full if a else hs_quiet
 
@@ -348,21 +353,13 @@ def _large_candidates(x, radius, small, large_ids, skin_large, lx, ly, zmin, cs_
                     cc = (zz * ny + yy) * nx + xx
                     for q in range(cell_start[cc], cell_start[cc + 1]):
                         j = cell_items[q]
-                        dx = minimum_image(x[ib, 0] - x[j, 0], lx)
-                        dy = minimum_image(x[ib, 1] - x[j, 1], ly)
-                        dz = x[ib, 2] - x[j, 2]
-                        rc = radius[ib] + radius[j] + skin_large
-                        if dx * dx + dy * dy + dz * dz < rc * rc:
+                        if _closer_than(x, ib, j, radius[ib] + radius[j] + skin_large, lx, ly):
                             buf[cnt] = j
                             cnt += 1
         # other large bodies with a larger index (each large pair once)
         for b2 in range(b + 1, nl):
             j = large_ids[b2]
-            dx = minimum_image(x[ib, 0] - x[j, 0], lx)
-            dy = minimum_image(x[ib, 1] - x[j, 1], ly)
-            dz = x[ib, 2] - x[j, 2]
-            rc = radius[ib] + radius[j] + skin_large
-            if dx * dx + dy * dy + dz * dz < rc * rc:
+            if _closer_than(x, ib, j, radius[ib] + radius[j] + skin_large, lx, ly):
                 buf[cnt] = j
                 cnt += 1
         start[b + 1] = start[b] + cnt
@@ -521,7 +518,9 @@ class NeighborList:
         if len(self.count) != n:
             self.count = np.zeros(n, np.int32)
         while True:
-            if len(self.index) < n * self.cap:
+            # (re)allocated when too small, or more than twice too large (the
+            # first build gives every body the full skin, later ones need less)
+            if not n * self.cap <= len(self.index) <= 2 * n * self.cap:
                 self.index = np.empty(n * self.cap, np.int32)
             _verlet_rows(x, radius, self.half_skin, b.lx, b.ly, self.nx, self.ny, nz, cell_start,
                          cell_items, cell_xyz, self.index, self.count, self.cap)
@@ -531,18 +530,23 @@ class NeighborList:
             self.cap = need + 4
             self.stats.grown += 1
         total = int(self.count.sum())
-        if len(self.cross_i) < total:
-            size = int(total * 1.2) + 16
+        size = int(total * 1.2) + 16
+        if not total <= len(self.cross_i) <= 2 * size:
             self.own_i = np.empty(size, np.int32)
             self.own_j = np.empty(size, np.int32)
             self.cross_i = np.empty(size, np.int32)
             self.cross_j = np.empty(size, np.int32)
             self.cross_by_j = np.empty(size, np.int32)
-            self.cross_res = np.empty((size, N_PAIR_RESULTS))
             self.cross_slot = np.empty(size, np.int32)
         self.n_cross = _flatten_pairs(self.index, self.count, self.cap, self.nchunks, self.own_i,
                                       self.own_j, self.own_start, self.cross_i, self.cross_j,
                                       self.cross_i_start, self.cross_by_j, self.cross_j_start)
+        # the results of the overlapping cross pairs (force loop work space): rows for the cross pairs only
+        size = int(self.n_cross * 1.2) + 16
+        if not self.n_cross <= len(self.cross_res) <= 2 * size:
+            self.cross_res = np.empty((size, N_PAIR_RESULTS))
+        if need + 4 < self.cap // 2:        # narrower rows from the next build on
+            self.cap = need + 4
         self._grid_cache = (zmin, nz, cell_start, cell_items)
         self._build_large(x, radius)
         self.x_ref[:] = x

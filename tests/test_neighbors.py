@@ -21,20 +21,10 @@ R = R0
 
 
 def reference_pairs(x, radius, box, skin, skin_large, small_radius):
-    """All i < j with minimum-image distance < r_i + r_j + cutoff (loops in numpy)."""
-    n = len(x)
-    small = radius <= small_radius
-    out = []
-    for i in range(n):
-        d = x[i + 1:] - x[i]
-        d[:, 0] -= box.lx * np.round(d[:, 0] / box.lx)
-        d[:, 1] -= box.ly * np.round(d[:, 1] / box.ly)
-        dist2 = np.einsum("ij,ij->i", d, d)
-        extra = np.where(small[i] & small[i + 1:], skin, skin_large)
-        rc = radius[i] + radius[i + 1:] + extra
-        for j in np.flatnonzero(dist2 < rc * rc):
-            out.append((i, i + 1 + j))
-    return np.array(sorted(out), dtype=np.int64).reshape(-1, 2)
+    """All i < j with minimum-image distance < r_i + r_j + cutoff (loops in numpy);
+    one skin for all: :func:`reference_pairs_per_body` with h = skin/2."""
+    return reference_pairs_per_body(x, radius, box, np.full(len(x), 0.5 * skin), skin_large,
+                                    small_radius)
 
 
 def as_set(p):
