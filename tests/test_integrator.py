@@ -217,6 +217,26 @@ def test_restore_from_a_checkpoint_with_15_ledger_components():
     np.testing.assert_allclose(sim2.work, sim.work, rtol=1e-12, atol=0.0)
 
 
+def test_quiet_skins_change_no_force(monkeypatch):
+    """With the bodies kept in one order (no reordering after the first build),
+    the run with per-body skins is bit for bit the one-skin run, although its
+    lists are rebuilt at other steps: the touching pairs enter the force loop
+    in the same order."""
+    import granmech.integrator as integrator
+    monkeypatch.setattr(integrator, "SORT_EVERY", 10**9)
+    runs = []
+    for quiet in (None, SKIN_R * R0):
+        st = _impact_on_fcc_block()
+        sim = Simulation(st, MAT, quiet_skin=quiet)
+        sim.run(3000)
+        runs.append((st.x.copy(), st.v.copy(), st.omega.copy(), sim.work.copy(),
+                     sim.nlist.stats.builds))
+    (xa, va, wa, ea, ba), (xb, vb, wb, eb, bb) = runs
+    assert ba != bb                       # the lists were rebuilt at other steps
+    assert np.array_equal(xa, xb) and np.array_equal(va, vb) and np.array_equal(wa, wb)
+    assert np.array_equal(ea, eb) and ea.sum() > 0
+
+
 def test_restore_replays_per_body_skins():
     """A checkpoint taken while quiet and full skins are both in use resumes bit
     for bit with its half skins; one without them (older files) resumes with
