@@ -220,6 +220,32 @@ def _pairs_in_blocks(x, v, w, radius, pi, pj, k0, k1, lx, ly, p, F, T, D, buf, b
         _flush(buf, bi, bj, nb, p, F, T, D)
 
 
+@njit(cache=True, inline="always")
+def _one_side_in_blocks(x, v, w, radius, pi, pj, order, q0, q1, j_side, lx, ly, p, F, T, D,
+                        buf, bi):
+    """Add one body's share of the cross-range pairs that overlap: pairs
+    k = q (i's share) or k = order[q] (j's share, ``j_side``), q0 <= q < q1,
+    each evaluated as (pi[k], pj[k]) -- the same inputs from either side, so
+    the same results -- BLK at a time, added in order."""
+    nb = 0
+    for q in range(q0, q1):
+        k = order[q] if j_side else q
+        i = pi[k]
+        j = pj[k]
+        t = _gather(buf, nb, x, v, w, radius, i, j, lx, ly)
+        bi[nb] = j if j_side else i
+        nb += t
+        if nb == BLK or (q == q1 - 1 and nb > 0):
+            _pair_block(buf, p)
+            res = buf[NIN * BLK:]
+            for kk in range(nb):
+                if j_side:
+                    _add_j(F, T, D, bi[kk], res, kk, BLK, 1)
+                else:
+                    _add_i(F, T, D, bi[kk], res, kk, BLK, 1)
+            nb = 0
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D, zero=True):
     """Forces F, torques T [N, N m] and dissipative parts D of all small-small pairs.
@@ -230,16 +256,15 @@ def compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D, zero=True):
     F, T and D are zeroed first unless ``zero`` is False (the integrator's
     kick pass leaves them zero after their last use).
 
-    Phase 1 (threaded over the body ranges): each range zeroes its bodies,
-    adds the pairs inside it, and evaluates the cross-range pairs listed in its
-    rows, adding i's share and keeping the results in ``cross_res``.  Phase 2
-    (threaded over the ranges): each range adds the j shares of the cross
-    pairs of its own bodies, in list order.  Every
-    body's sum is thus taken in a fixed order: the result is bit-identical
-    whatever the number of threads.
+    One parallel region over the body ranges: each range zeroes its bodies,
+    adds the pairs inside it to both bodies, then i's share of the
+    cross-range pairs listed in its rows, then j's share of the cross-range
+    pairs whose j it holds (in list order).  A cross-range pair is thus
+    evaluated twice, once by each range, from the same inputs; no range
+    writes to another's bodies, and every body's sum is taken in a fixed
+    order: the result is bit-identical whatever the number of threads.
     """
-    (own_i, own_j, own_start, cross_i, cross_j, cross_i_start, cross_by_j, cross_j_start,
-     cross_res, cross_slot) = lists
+    own_i, own_j, own_start, cross_i, cross_j, cross_i_start, cross_by_j, cross_j_start = lists
     n = x.shape[0]
     nchunks = own_start.shape[0] - 1
     for c in prange(nchunks):
@@ -253,32 +278,10 @@ def compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D, zero=True):
         bj = np.empty(BLK, np.int32)
         _pairs_in_blocks(x, v, w, radius, own_i, own_j, own_start[c], own_start[c + 1],
                          lx, ly, p, F, T, D, buf, bi, bj)
-        # cross pairs with i here: i's share now, the results kept for j's range
-        # (cross_slot[k]: the row of pair k in cross_res, -1 if it does not overlap)
-        nb = 0
-        row = cross_i_start[c]
-        for k in range(cross_i_start[c], cross_i_start[c + 1]):
-            i = cross_i[k]
-            t = _gather(buf, nb, x, v, w, radius, i, cross_j[k], lx, ly)
-            bi[nb] = i
-            cross_slot[k] = row + nb if t else -1
-            nb += t
-            if nb == BLK or (k == cross_i_start[c + 1] - 1 and nb > 0):
-                _pair_block(buf, p)
-                res = buf[NIN * BLK:]
-                for kk in range(nb):
-                    _add_i(F, T, D, bi[kk], res, kk, BLK, 1)
-                    for m in range(NRES):
-                        cross_res[row + kk, m] = res[m * BLK + kk]
-                row += nb
-                nb = 0
-    res = cross_res.ravel()
-    for c in prange(nchunks):
-        for q in range(cross_j_start[c], cross_j_start[c + 1]):
-            k = cross_by_j[q]
-            slot = cross_slot[k]
-            if slot >= 0:
-                _add_j(F, T, D, cross_j[k], res, slot, 1, NRES)
+        _one_side_in_blocks(x, v, w, radius, cross_i, cross_j, cross_by_j, cross_i_start[c],
+                            cross_i_start[c + 1], False, lx, ly, p, F, T, D, buf, bi)
+        _one_side_in_blocks(x, v, w, radius, cross_i, cross_j, cross_by_j, cross_j_start[c],
+                            cross_j_start[c + 1], True, lx, ly, p, F, T, D, buf, bi)
 
 
 @njit(cache=True, error_model="numpy")

@@ -37,8 +37,6 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from .contact import N_PAIR_RESULTS
-
 
 @njit(cache=True, inline="always")
 def minimum_image(d, L):
@@ -443,8 +441,6 @@ class NeighborList:
         self.cross_i_start = np.zeros(self.nchunks + 1, np.int64)
         self.cross_by_j = np.empty(0, np.int32)
         self.cross_j_start = np.zeros(self.nchunks + 1, np.int64)
-        self.cross_res = np.empty((0, N_PAIR_RESULTS))
-        self.cross_slot = np.empty(0, np.int32)
         self.n_cross = 0
         self.count = np.zeros(len(radius), np.int32)
         self.index = np.empty(len(radius) * self.cap, np.int32)
@@ -537,14 +533,9 @@ class NeighborList:
             self.cross_i = np.empty(size, np.int32)
             self.cross_j = np.empty(size, np.int32)
             self.cross_by_j = np.empty(size, np.int32)
-            self.cross_slot = np.empty(size, np.int32)
         self.n_cross = _flatten_pairs(self.index, self.count, self.cap, self.nchunks, self.own_i,
                                       self.own_j, self.own_start, self.cross_i, self.cross_j,
                                       self.cross_i_start, self.cross_by_j, self.cross_j_start)
-        # the results of the overlapping cross pairs (force loop work space): rows for the cross pairs only
-        size = int(self.n_cross * 1.2) + 16
-        if not self.n_cross <= len(self.cross_res) <= 2 * size:
-            self.cross_res = np.empty((size, N_PAIR_RESULTS))
         if need + 4 < self.cap // 2:        # narrower rows from the next build on
             self.cap = need + 4
         self._grid_cache = (zmin, nz, cell_start, cell_items)
@@ -570,13 +561,10 @@ class NeighborList:
 
     def kernel_lists(self) -> tuple:
         """The pair lists as the force kernels take them: (own_i, own_j,
-        own_start, cross_i, cross_j, cross_i_start, cross_by_j, cross_j_start,
-        cross_res, cross_slot); see :func:`_flatten_pairs`.  The last two are
-        work space of the force loop: the results of the overlapping cross
-        pairs and the row of each cross pair in them."""
+        own_start, cross_i, cross_j, cross_i_start, cross_by_j, cross_j_start);
+        see :func:`_flatten_pairs`."""
         return (self.own_i, self.own_j, self.own_start, self.cross_i, self.cross_j,
-                self.cross_i_start, self.cross_by_j, self.cross_j_start, self.cross_res,
-                self.cross_slot)
+                self.cross_i_start, self.cross_by_j, self.cross_j_start)
 
     def _build_large(self, x, radius):
         if len(self.large_ids) == 0:
