@@ -25,6 +25,11 @@ large bodies' (the projectile's) own candidate lists.
   centre, found by scanning the cells that cover that sphere.  Large-large
   pairs are found by brute force (there are few large bodies).
 
+* Each small body has its own half skin (``NeighborList.half_skin``): a pair
+  is listed when its gap is below the sum of the two, and the integrator
+  rebuilds as soon as a body has moved more than its own.  Grains near
+  motion get skin/2, resting ones quiet_skin/2 (:func:`_adaptive_half_skins`).
+
 No pair is ever dropped: rows grow on overflow, and the growth is counted in
 :class:`NeighborStats`.
 """
