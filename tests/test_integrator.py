@@ -237,6 +237,40 @@ def test_quiet_skins_change_no_force(monkeypatch):
     assert np.array_equal(ea, eb) and ea.sum() > 0
 
 
+def test_a_quiet_grain_crossing_its_skin_in_one_step(monkeypatch):
+    """A grain given the quiet skin that crosses it in the very step after the
+    build (here: a grain moving 0.05 R per step, forced quiet at every adaptive
+    build) makes the run build again with the full skin for all, and go on
+    with every contact listed; crossing even skin/2 in one step stops the run
+    with a message naming dt."""
+    import granmech.neighbors as neighbors
+    real = neighbors._adaptive_half_skins
+    for per_step, fails in ((0.05 * R0, False), (0.5 * R0, True)):
+        st = fcc_cluster(MAT, cells=(4, 4, 3))
+        k = int(np.argmax(st.x[:, 2]))               # a grain of the top layer ...
+        st.v[k] = [0.0, 0.0, per_step / DT0]         # ... flying off upwards
+        gid = st.ids[k]
+
+        def misclassify(*args):
+            real(*args)
+            args[-1][np.flatnonzero(st.ids == gid)[0]] = args[-3]     # hs[k] = hs_quiet
+        monkeypatch.setattr(neighbors, "_adaptive_half_skins", misclassify)
+        sim = Simulation(st, MAT, check=False)
+        if fails:
+            with pytest.raises(SimulationError, match="moved more than skin/2.*Reduce dt"):
+                sim.run(20)
+            continue
+        calls = []
+        rebuild = sim.rebuild
+        sim.rebuild = lambda uniform=False: (calls.append(uniform), rebuild(uniform=uniform))
+        for _ in range(6):
+            sim.run(7)
+            touching = {tuple(p) for p in brute_force_pairs(st.x, st.radius, st.box, 0.0).tolist()}
+            assert touching <= {tuple(p) for p in sim.nlist.pairs().tolist()}
+        assert calls.count(True) >= 4 and calls.count(False) >= 4
+        assert st.step == 42
+
+
 def test_restore_replays_per_body_skins():
     """A checkpoint taken while quiet and full skins are both in use resumes bit
     for bit with its half skins; one without them (older files) resumes with
