@@ -34,7 +34,7 @@ from numba import njit, prange
 
 from .contact import N_CHANNELS, N_PAIR_RESULTS, pair_interaction, pair_potential
 from .material import Material, ParameterError
-from .neighbors import NeighborList, minimum_image
+from .neighbors import NeighborList, closer_than, minimum_image
 from .state import ARRAY_FIELDS, State
 from .timestep import V_MAX_DEFAULT, check_timestep, default_timestep
 
@@ -58,11 +58,8 @@ DONE, REBUILD, REBUILD_LARGE, NONFINITE = 0, 1, 2, 3
 
 @njit(cache=True, inline="always")
 def _touching(x, radius, i, j, lx, ly):
-    dx = minimum_image(x[i, 0] - x[j, 0], lx)
-    dy = minimum_image(x[i, 1] - x[j, 1], ly)
-    dz = x[i, 2] - x[j, 2]
-    rs = radius[i] + radius[j]
-    return dx * dx + dy * dy + dz * dz < rs * rs
+    """Whether bodies i and j overlap."""
+    return closer_than(x, i, j, radius[i] + radius[j], lx, ly)
 
 
 #: pairs per block of the vectorised force loop (a literal size: the compiler
@@ -388,10 +385,11 @@ def _kick_drift(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, li
             _half_kick(v, w, F, T, inv_m, inv_I, h, gz, i)
             _zero_body(F, T, D, i)
             d2 = _drift(x, v, dt, lx, ly, image, x_ref, small, i)
+            e = d2 - lim2[i]
             if d2 > dm:
                 dm = d2
-            if d2 - lim2[i] > em:
-                em = d2 - lim2[i]
+            if e > em:
+                em = e
         dmax[c, 0] = dm
         dmax[c, 1] = em
 
@@ -482,10 +480,11 @@ def _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, sm
             if then_drift:
                 _zero_body(F, T, D, i)
                 d2 = _drift_at(x, dt, v0, v1, v2, lx, ly, image, x_ref, small, i)
+                e = d2 - lim2[i]
                 if d2 > dm:
                     dm = d2
-                if d2 - lim2[i] > em:
-                    em = d2 - lim2[i]
+                if e > em:
+                    em = e
         bad[c] = 0 if math.isfinite(fin) else 1
         acc[c, 0] = pn
         acc[c, 1] = ps

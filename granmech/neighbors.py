@@ -57,7 +57,7 @@ def minimum_image(d, L):
 
 
 @njit(cache=True, inline="always")
-def _closer_than(x, i, j, rc, lx, ly):
+def closer_than(x, i, j, rc, lx, ly):
     """Whether bodies i and j are closer than rc [m] (minimum image in x, y)."""
     dx = minimum_image(x[i, 0] - x[j, 0], lx)
     dy = minimum_image(x[i, 1] - x[j, 1], ly)
@@ -147,11 +147,7 @@ def _scan_range(i, x, radius, hs, lx, ly, cell_items, q0, q1, index, base, cnt, 
         j = cell_items[q]
         if j < jmin or j == i:
             continue
-        dx = minimum_image(x[i, 0] - x[j, 0], lx)
-        dy = minimum_image(x[i, 1] - x[j, 1], ly)
-        dz = x[i, 2] - x[j, 2]
-        rc = radius[i] + radius[j] + hs[i] + hs[j]
-        if dx * dx + dy * dy + dz * dz < rc * rc:
+        if closer_than(x, i, j, radius[i] + radius[j] + hs[i] + hs[j], lx, ly):
             if cnt < cap:
                 index[base + cnt] = j
             cnt += 1
@@ -257,7 +253,7 @@ def _adaptive_half_skins(x, x_ref, radius, small, large_ids, lx, ly, nx, ny, nz,
         a = active[(cell_xyz[i, 2] * ny + cell_xyz[i, 1]) * nx + cell_xyz[i, 0]]
         for b in range(large_ids.shape[0]):
             k = large_ids[b]
-            if _closer_than(x, i, k, radius[i] + radius[k] + reach_large, lx, ly):
+            if closer_than(x, i, k, radius[i] + radius[k] + reach_large, lx, ly):
                 a = True
         hs[i] = hs_full if a else hs_quiet
 
@@ -356,13 +352,13 @@ def _large_candidates(x, radius, small, large_ids, skin_large, lx, ly, zmin, cs_
                     cc = (zz * ny + yy) * nx + xx
                     for q in range(cell_start[cc], cell_start[cc + 1]):
                         j = cell_items[q]
-                        if _closer_than(x, ib, j, radius[ib] + radius[j] + skin_large, lx, ly):
+                        if closer_than(x, ib, j, radius[ib] + radius[j] + skin_large, lx, ly):
                             buf[cnt] = j
                             cnt += 1
         # other large bodies with a larger index (each large pair once)
         for b2 in range(b + 1, nl):
             j = large_ids[b2]
-            if _closer_than(x, ib, j, radius[ib] + radius[j] + skin_large, lx, ly):
+            if closer_than(x, ib, j, radius[ib] + radius[j] + skin_large, lx, ly):
                 buf[cnt] = j
                 cnt += 1
         start[b + 1] = start[b] + cnt
