@@ -26,9 +26,9 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 import signal
 import subprocess
+import sys
 import time
 import tomllib
 from pathlib import Path
@@ -256,11 +256,17 @@ def test_kill_and_resume_in_process_bit_identical(main_run, target_file, n_grain
             assert np.array_equal(getattr(fa, name), getattr(fb, name)), (i, name)
 
 
-def _granmech_exe() -> list[str]:
-    exe = shutil.which("granmech")
-    if exe is None:  # pragma: no cover
-        pytest.skip("the granmech script is not installed on PATH")
-    return [exe]
+def _granmech_cli() -> tuple[list[str], dict]:
+    """The command line of the package under test, and its environment.
+
+    `python -m granmech` from the directory holding the imported package: the
+    subprocess runs the same code as this test process and finds the kernels it
+    compiled in the numba cache (the installed script could import another copy,
+    compiled from cold: minutes on a 2-core machine)."""
+    env = {**os.environ, "PYTHONWARNINGS": "ignore",
+           "PYTHONPATH": os.pathsep.join([str(Path(granmech.__file__).resolve().parent.parent),
+                                          os.environ.get("PYTHONPATH", "")])}
+    return [sys.executable, "-m", "granmech"], env
 
 
 def _final_frame_equal(a: Path, b: Path):
@@ -283,14 +289,13 @@ def _checkpoint_step(path: Path) -> int:
 
 def test_sigkill_and_resume_bit_identical(target_file, tmp_path):
     """A real SIGKILL of `granmech impact`, then `granmech impact --resume`."""
-    exe = _granmech_exe()
+    exe, env = _granmech_cli()
     cfg = tmp_path / "cfg.toml"
     cfg.write_text("t_max = 1.5e-6\ncheckpoint_every_steps = 400\ncheckpoint_every_wall = 0.2\n"
                    "frame_every = 0.5e-6\n")
-    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
     ref = tmp_path / "ref.h5"
     done = subprocess.run(exe + ["impact", str(target_file), "--v", "8", "-o", str(ref), "--config",
-                                 str(cfg), "-q"], capture_output=True, text=True, env=env, timeout=120)
+                                 str(cfg), "-q"], capture_output=True, text=True, env=env, timeout=600)
     assert done.returncode == 0, done.stderr
 
     killed = tmp_path / "run.h5"
