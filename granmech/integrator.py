@@ -95,13 +95,18 @@ def _gather(buf, k, x, v, w, radius, i, j, lx, ly):
     return 1 if dx * dx + dy * dy + dz * dz < rs * rs else 0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _pair_block(buf, p):
     """The pair law on the BLK columns of the block buffer (a vectorised loop).
 
     :func:`granmech.contact.pair_interaction` is branch-free, so the compiler
     evaluates BLK pairs in SIMD lanes; columns beyond the filled ones hold
-    stale inputs whose results are never used."""
+    stale inputs whose results are never used.
+
+    A called function, not inlined: its six call sites would each carry a
+    copy of the vectorised pair law through LLVM, and a cold compile took
+    twice as long (132 against 72 s); a call per BLK pairs costs nothing
+    measurable (interleaved runs: 0.995, bit-identical)."""
     for k in range(BLK):
         r = pair_interaction(buf[0 * BLK + k], buf[1 * BLK + k], buf[2 * BLK + k],
                              buf[3 * BLK + k], buf[4 * BLK + k], buf[5 * BLK + k],
@@ -244,7 +249,7 @@ def _one_side_in_blocks(x, v, w, radius, pi, pj, order, q0, q1, j_side, lx, ly, 
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D, zero=True):
+def compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D, zero):
     """Forces F, torques T [N, N m] and dissipative parts D of all small-small pairs.
 
     ``lists`` is :meth:`granmech.neighbors.NeighborList.kernel_lists`.  The
@@ -549,7 +554,10 @@ def _force_kick(x, v, w, F, T, D, inv_m, inv_I, radius, dt, gz, lx, ly, p, lists
 
     F, T and D must be zero (as :func:`_kick_drift` and :func:`_kick` with
     ``then_drift`` leave them).  Returns True when a velocity became non-finite."""
-    compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D, False)
+    # zero = False as a run-time bool: a literal False would be typed apart from
+    # the bool of the Python callers and compile a second compute_forces (13 s)
+    zero = D.shape[0] < 0
+    compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D, zero)
     add_large_forces(x, v, w, radius, large_ids, large_start, large_index, lx, ly, p, F, T, D)
     _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, small, dmax, bad,
           acc, then_drift)
@@ -838,7 +846,7 @@ class Simulation:
         """Forces and torques at the current state (no time advance)."""
         s, nl, b = self.state, self.nlist, self.state.box
         compute_forces(s.x, s.v, s.omega, s.radius, nl.kernel_lists(), b.lx, b.ly, self.params,
-                       self.F, self.T, self.D)
+                       self.F, self.T, self.D, True)
         add_large_forces(s.x, s.v, s.omega, s.radius, nl.large_ids, nl.large_start, nl.large_index,
                          b.lx, b.ly, self.params, self.F, self.T, self.D)
 

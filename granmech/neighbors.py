@@ -139,7 +139,7 @@ def _wrap_cell(c, n):
     return c
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _scan_range(i, x, radius, hs, lx, ly, cell_items, q0, q1, index, base, cnt, cap, jmin):
     """Append to row i every body j >= jmin of cell_items[q0:q1] within the
     cutoff r_i + r_j + hs_i + hs_j (hs: per-body half skins)."""
