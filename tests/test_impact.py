@@ -263,9 +263,8 @@ def _granmech_cli() -> tuple[list[str], dict]:
     subprocess runs the same code as this test process and finds the kernels it
     compiled in the numba cache (the installed script could import another copy,
     compiled from cold: minutes on a 2-core machine)."""
-    env = {**os.environ, "PYTHONWARNINGS": "ignore",
-           "PYTHONPATH": os.pathsep.join([str(Path(granmech.__file__).resolve().parent.parent),
-                                          os.environ.get("PYTHONPATH", "")])}
+    path = [str(Path(granmech.__file__).resolve().parent.parent), os.environ.get("PYTHONPATH", "")]
+    env = {**os.environ, "PYTHONWARNINGS": "ignore", "PYTHONPATH": os.pathsep.join(filter(None, path))}
     return [sys.executable, "-m", "granmech"], env
 
 
