@@ -30,6 +30,8 @@ import os
 import sys
 import time
 
+import numpy as np
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 import lammps_deck  # noqa: E402
@@ -98,6 +100,31 @@ def state_arrays(state) -> dict:
 
 
 # ------------------------------------------------------------------ main
+#: the acceptance numbers of issue 7 (2 cores, the phi = 0.267 paper target at 30 m/s)
+TARGET_RATE, TARGET_RATIO = 3.3e7, 3.0
+
+
+def acceptance(rounds: list[dict]) -> dict:
+    """Issue 7's acceptance per mode (ledger on; off where measured): how many
+    rounds reached both TARGET_RATE [grain-steps/s] and TARGET_RATIO, and
+    whether the medians over the rounds (each taken on its own) do."""
+    modes = {}
+    for mode, rate_key, ratio_key in (("ledger on", "granmech_grain_steps_per_s", "ratio"),
+                                      ("ledger off", "granmech_no_ledger_grain_steps_per_s",
+                                       "ratio_no_ledger")):
+        pts = [(r[rate_key], r[ratio_key]) for r in rounds
+               if r.get(rate_key) is not None and r.get(ratio_key) is not None]
+        if not pts:
+            continue
+        rate = float(np.median([p[0] for p in pts]))
+        ratio = float(np.median([p[1] for p in pts]))
+        modes[mode] = {"rounds": len(pts),
+                       "rounds_meeting_both": sum(1 for q, x in pts if q >= TARGET_RATE and x >= TARGET_RATIO),
+                       "median_rate": rate, "median_ratio": ratio,
+                       "medians_meet_both": bool(rate >= TARGET_RATE and ratio >= TARGET_RATIO)}
+    return {"target_grain_steps_per_s": TARGET_RATE, "target_ratio": TARGET_RATIO, "modes": modes}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--phi", type=float, default=0.267)
@@ -213,6 +240,13 @@ def main(argv=None) -> int:
               f"(rounds: {', '.join(f'{x:.2f}' for x in ratios)})")
     if "ratio_no_ledger_median" in out:
         print(f"median ratio granmech without ledger / LAMMPS = {out['ratio_no_ledger_median']:.2f}")
+    if not a.skip_granmech:
+        out["acceptance"] = acceptance(out["rounds"])
+        for mode, acc in out["acceptance"]["modes"].items():
+            print(f"issue 7 ({TARGET_RATE:.2g} grain-steps/s and {TARGET_RATIO:g}x LAMMPS), {mode}: "
+                  f"{acc['rounds_meeting_both']} of {acc['rounds']} rounds meet both; medians "
+                  f"{acc['median_rate']:.3g} grain-steps/s and {acc['median_ratio']:.2f}x: "
+                  f"{'met' if acc['medians_meet_both'] else 'not met'}")
     out["machine_busy"] = any(r.get(k, {}).get("machine_busy", False)
                               for r in rounds for k in ("granmech_idle", "lammps_idle"))
     # LAMMPS reports its own CPU use per rank; well below 100 % means it was disturbed
