@@ -64,8 +64,9 @@ def _child(cache_dir: str, a, events: bool) -> dict:
     env = {**os.environ, "NUMBA_CACHE_DIR": cache_dir}
     code = CHILD.format(n=a.n, steps=a.steps, ledger=not a.no_ledger, events=events)
     t0 = time.perf_counter()
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                         check=True)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    if out.returncode != 0:
+        raise SystemExit(f"the timed interpreter failed (exit {out.returncode}):\n{out.stderr}")
     d = json.loads(out.stdout.strip().splitlines()[-1])
     d["process_s"] = time.perf_counter() - t0
     return d
