@@ -249,16 +249,16 @@ def _one_side_in_blocks(x, v, w, radius, pi, pj, order, q0, q1, j_side, lx, ly, 
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D, zero):
+def compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D):
     """Forces F, torques T [N, N m] and dissipative parts D of all small-small pairs.
 
     ``lists`` is :meth:`granmech.neighbors.NeighborList.kernel_lists`.  The
     listed pairs that overlap are evaluated BLK at a time in SIMD lanes.
 
-    F, T and D are zeroed first unless ``zero`` is False (the integrator's
-    kick pass leaves them zero after their last use).
-
-    One parallel region over the body ranges: each range zeroes its bodies,
+    One parallel region over the body ranges: each range zeroes its bodies'
+    F, T and D (here rather than in the kick pass after their last use: the
+    kick then only reads them, and their lines are written back once per
+    step instead of twice -- with the ledger 1-5 % faster, interleaved),
     adds the pairs inside it to both bodies, then i's share of the
     cross-range pairs listed in its rows, then j's share of the cross-range
     pairs whose j it holds (in list order).  A cross-range pair is thus
@@ -272,9 +272,8 @@ def compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D, zero):
     for c in prange(nchunks):
         lo = c * n // nchunks
         hi = (c + 1) * n // nchunks
-        if zero:
-            for i in range(lo, hi):
-                _zero_body(F, T, D, i)
+        for i in range(lo, hi):
+            _zero_body(F, T, D, i)
         buf = np.zeros(NROW * BLK)
         bi = np.empty(BLK, np.int32)
         bj = np.empty(BLK, np.int32)
@@ -376,8 +375,7 @@ def _drift_at(x, dt, v0, v1, v2, lx, ly, image, x_ref, small, i):
 def _kick_drift(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, small, dmax):
     """First half kick and drift; per chunk the largest squared displacement d^2
     of the small bodies since the list build (dmax[c, 0]) and the largest
-    d^2 - lim2 (dmax[c, 1], > 0 when a body moved beyond its half skin).
-    F, T, D are then zeroed (the next force evaluation adds into them)."""
+    d^2 - lim2 (dmax[c, 1], > 0 when a body moved beyond its half skin)."""
     n = x.shape[0]
     nchunks = dmax.shape[0]
     h = 0.5 * dt
@@ -388,7 +386,6 @@ def _kick_drift(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, li
         em = -np.inf
         for i in range(lo, hi):
             _half_kick(v, w, F, T, inv_m, inv_I, h, gz, i)
-            _zero_body(F, T, D, i)
             d2 = _drift(x, v, dt, lx, ly, image, x_ref, small, i)
             e = d2 - lim2[i]
             if d2 > dm:
@@ -426,8 +423,7 @@ def _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, sm
     half-step velocities would leave an error of order eta dt / m).
     Per chunk: a non-finite flag in ``bad``, the four powers in ``acc`` [W] and
     (with ``then_drift``) the displacement maxima in ``dmax`` (see
-    :func:`_kick_drift`); F, T and D are then zeroed, ready for the next
-    force evaluation."""
+    :func:`_kick_drift`)."""
     n = v.shape[0]
     nchunks = bad.shape[0]
     h = 0.5 * dt
@@ -483,7 +479,6 @@ def _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, sm
             w[i, 1] = w1
             w[i, 2] = w2
             if then_drift:
-                _zero_body(F, T, D, i)
                 d2 = _drift_at(x, dt, v0, v1, v2, lx, ly, image, x_ref, small, i)
                 e = d2 - lim2[i]
                 if d2 > dm:
@@ -552,12 +547,8 @@ def _force_kick(x, v, w, F, T, D, inv_m, inv_I, radius, dt, gz, lx, ly, p, lists
     """Second half of a step: forces at the new positions, half kick, work per
     channel; with ``then_drift`` also the next step's kick and drift.
 
-    F, T and D must be zero (as :func:`_kick_drift` and :func:`_kick` with
-    ``then_drift`` leave them).  Returns True when a velocity became non-finite."""
-    # zero = False as a run-time bool: a literal False would be typed apart from
-    # the bool of the Python callers and compile a second compute_forces (13 s)
-    zero = D.shape[0] < 0
-    compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D, zero)
+    Returns True when a velocity became non-finite."""
+    compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D)
     add_large_forces(x, v, w, radius, large_ids, large_start, large_index, lx, ly, p, F, T, D)
     _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, small, dmax, bad,
           acc, then_drift)
@@ -846,7 +837,7 @@ class Simulation:
         """Forces and torques at the current state (no time advance)."""
         s, nl, b = self.state, self.nlist, self.state.box
         compute_forces(s.x, s.v, s.omega, s.radius, nl.kernel_lists(), b.lx, b.ly, self.params,
-                       self.F, self.T, self.D, True)
+                       self.F, self.T, self.D)
         add_large_forces(s.x, s.v, s.omega, s.radius, nl.large_ids, nl.large_start, nl.large_index,
                          b.lx, b.ly, self.params, self.F, self.T, self.D)
 
