@@ -811,8 +811,7 @@ class Simulation:
             perm = nl.spatial_order(self.state.x)
             if np.any(perm != np.arange(len(perm))):
                 self._permute(perm)
-        nl.build(self.state.x, self.state.radius,
-                 np.full(self.state.n, 0.5 * self.skin) if uniform else None)
+        nl.build(self.state.x, self.state.radius, 0.5 * self.skin if uniform else None)
         self._d_small_at_large_build = 0.0
 
     def _permute(self, perm: np.ndarray) -> None:

@@ -494,10 +494,12 @@ class NeighborList:
         order = items[np.argsort(key, kind="stable")]
         return np.concatenate([order.astype(np.int64), self.large_ids])
 
-    def build(self, x: np.ndarray, radius: np.ndarray, half_skin: np.ndarray | None = None) -> None:
+    def build(self, x: np.ndarray, radius: np.ndarray,
+              half_skin: np.ndarray | float | None = None) -> None:
         """Rebuild the grid, the Verlet list and the large bodies' lists at positions x [m].
 
-        ``half_skin`` (N,) [m] imposes the per-body half skins (a replay);
+        ``half_skin`` [m], (N,) or one value for all, imposes the per-body half
+        skins (a replay, or a full-skin build);
         by default they are chosen as described in the class docstring, from
         the displacements since the previous build (``x_ref``)."""
         zmin, nz, cell_start, cell_items, cell_xyz = self.bin(x)
@@ -558,8 +560,8 @@ class NeighborList:
         per-body half skins (default: skin/2 for all, as runs without
         ``quiet_skin`` had), so that they hold the same pairs in the same order
         (a resume, or undoing a timing build), and set the build counters."""
-        hs = np.full(len(radius), 0.5 * self.skin) if half_skin is None else half_skin
-        self.build(np.ascontiguousarray(x_ref), radius, half_skin=hs)
+        self.build(np.ascontiguousarray(x_ref), radius,
+                   half_skin=0.5 * self.skin if half_skin is None else half_skin)
         if x_large_build is not None and len(self.large_ids):
             self._build_large(np.ascontiguousarray(x_large_build), radius)
         self.stats.builds, self.stats.large_builds = int(builds), int(large_builds)

@@ -31,7 +31,6 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from granmech import io as gio
-from granmech.collide import collide, sticking_velocity
 from granmech.config import ImpactConfig
 from granmech.impact import setup_impact
 from granmech.material import Material
@@ -41,43 +40,33 @@ from granmech.target import build_target
 pytestmark = pytest.mark.slow
 
 BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
-if not (BENCH / "collision_reference.py").exists():  # pragma: no cover
-    pytest.skip("benchmarks/collision_reference.py is not in this checkout", allow_module_level=True)
+if not (BENCH / "crosscheck.py").exists():  # pragma: no cover
+    pytest.skip("benchmarks/crosscheck.py is not in this checkout", allow_module_level=True)
 sys.path.insert(0, str(BENCH))
 import collision_reference as ref  # noqa: E402
+import crosscheck  # noqa: E402  (its granmech side and schedule; LAMMPS is not run here)
 
 MAT = Material()
 R = MAT.radius
 V_GRAIN = 4.0 / 3.0 * math.pi * R**3
-SPEEDS = (0.1, 0.3, 1.0, 3.0, 10.0, 30.0)
-RTOL = 1e-4
-CASES = {"silica": (0.05, 3e-10), "viscoelastic": (0.0, 3e-10), "hertz": (0.0, 0.0)}
+RTOL = crosscheck.RTOL          # 1e-4, issue 7
 
 
 # =========================================================================
 # 1. two-body collisions against the ODE reference
 # =========================================================================
-def _dt(v: float, v_stick: float) -> float:
-    """Time step [s]: 1e-13 s; dt/5 within 2 v_stick, where the outgoing speed is
-    small and the O(dt) switch-on error of the DMT force is amplified; only
-    'stuck' is compared below 0.7 v_stick (1e-12 s)."""
-    if v_stick > 0 and v < 0.7 * v_stick:
-        return 1e-12
-    if v_stick > 0 and v < 2.0 * v_stick:
-        return 2e-14
-    return 1e-13
-
-
-@pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.parametrize("case", sorted(crosscheck.CASES))
 def test_collision_matches_ode_reference(case):
-    gamma, A = CASES[case]
+    """crosscheck.py's cases, speeds (0.1-30 m/s) and time steps, granmech against
+    the ODE instead of LAMMPS."""
+    gamma, A = crosscheck.CASES[case]["gamma"], crosscheck.CASES[case]["A"]
     p = ref.Params(gamma=gamma, A=A)
     assert p.mass == pytest.approx(MAT.density * V_GRAIN, rel=1e-14)   # the same grain
     v_stick = ref.sticking_velocity(p) if gamma > 0 else 0.0
-    for v in SPEEDS:
+    for v in crosscheck.SPEEDS:
         want = ref.collide(p, v)
-        got = collide(MAT.replace(gamma=gamma, A=A), v, impact_parameter=0.0, dt=_dt(v, v_stick))
-        assert bool(got["stuck"]) == want["stuck"], (case, v)
+        got = crosscheck.granmech_collide(gamma, A, v, crosscheck.dt_schedule(v, 1e-13, v_stick))
+        assert got["stuck"] == want["stuck"], (case, v)
         if want["stuck"]:
             continue
         assert got["restitution"] == pytest.approx(want["restitution"], rel=RTOL), (case, v)
@@ -89,7 +78,7 @@ def test_collision_matches_ode_reference(case):
 
 def test_sticking_velocity_matches_ode_reference():
     want = ref.sticking_velocity(ref.Params())
-    got = sticking_velocity(MAT, v_lo=0.1, v_hi=1.0, rel_tol=1e-5, dt=3e-14)
+    got = crosscheck.granmech_sticking(MAT.gamma, MAT.A)
     assert 0.1 < want < 1.0
     assert got == pytest.approx(want, rel=RTOL)
 
