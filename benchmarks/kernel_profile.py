@@ -95,7 +95,7 @@ def _list_parts(sim, steps: int) -> int:
         clocked(gn, name, name)
     for name in ("_grid", "_build_large", "build", "spatial_order"):
         clocked(nl, name, f"NeighborList.{name}")
-    for name in ("_permute", "rebuild"):
+    for name in ("_permute", "rebuild", "_rebuild_large"):
         clocked(sim, name, f"Simulation.{name}")
     b0 = nl.stats.builds
     t0 = time.perf_counter()

@@ -811,7 +811,11 @@ class Simulation:
             perm = nl.spatial_order(self.state.x)
             if np.any(perm != np.arange(len(perm))):
                 self._permute(perm)
-        nl.build(self.state.x, self.state.radius, 0.5 * self.skin if uniform else None)
+        # the first build has no displacements to go by: the bodies in motion
+        # are those with a velocity (a resting target then starts with quiet
+        # skins, not with the full skin until its first rebuild)
+        moving = np.any(self.state.v != 0.0, axis=1) if nl.stats.builds == 0 else None
+        nl.build(self.state.x, self.state.radius, 0.5 * self.skin if uniform else None, moving)
         self._d_small_at_large_build = 0.0
 
     def _permute(self, perm: np.ndarray) -> None:

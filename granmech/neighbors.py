@@ -28,7 +28,8 @@ large bodies' (the projectile's) own candidate lists.
 * Each small body has its own half skin (``NeighborList.half_skin``): a pair
   is listed when its gap is below the sum of the two, and the integrator
   rebuilds as soon as a body has moved more than its own.  Grains near
-  motion get skin/2, resting ones quiet_skin/2 (:func:`_adaptive_half_skins`).
+  motion get skin/2, resting ones quiet_skin/2 (:func:`_adaptive_half_skins`),
+  from the first build on.
 
 No pair is ever dropped: rows grow on overflow, and the growth is counted in
 :class:`NeighborStats`.
@@ -223,27 +224,32 @@ def _verlet_rows(x, radius, hs, lx, ly, nx, ny, nz, cell_start, cell_items, cell
 
 
 @njit(cache=True)
-def _adaptive_half_skins(x, x_ref, radius, small, large_ids, lx, ly, nx, ny, nz, cell_xyz, moved,
-                         reach_large, hs_quiet, hs_full, hs):
-    """Per-body half skins [m] for the next list: hs_full near motion, hs_quiet elsewhere.
-
-    A small body is *moving* if it moved more than ``moved`` since the last
-    build (x_ref); every small body in the 27 cells around a moving one, or
-    within ``reach_large`` of the surface of a large body, gets ``hs_full``,
-    the others ``hs_quiet``.  Large bodies get ``hs_full`` (unused: their
-    lists have their own skin).  This only decides which pairs are listed;
-    the rebuild criterion (a body moved more than its own half skin) keeps
-    the list complete whatever the choice."""
-    n = x.shape[0]
-    active = np.zeros(nx * ny * nz, np.bool_)
+def _moved_since(x, x_ref, small, lx, ly, moved, out):
+    """out[i] = whether small body i moved more than ``moved`` [m] since x_ref."""
     m2 = moved * moved
-    for i in range(n):
-        if not small[i]:
-            continue
+    for i in range(x.shape[0]):
         dx = minimum_image(x[i, 0] - x_ref[i, 0], lx)
         dy = minimum_image(x[i, 1] - x_ref[i, 1], ly)
         dz = x[i, 2] - x_ref[i, 2]
-        if dx * dx + dy * dy + dz * dz > m2:
+        out[i] = small[i] and dx * dx + dy * dy + dz * dz > m2
+
+
+@njit(cache=True)
+def _adaptive_half_skins(x, moving, radius, small, large_ids, lx, ly, nx, ny, nz, cell_xyz,
+                         reach_large, hs_quiet, hs_full, hs):
+    """Per-body half skins [m] for the next list: hs_full near motion, hs_quiet elsewhere.
+
+    Every small body in the 27 cells around a *moving* one (``moving``: a
+    mask, see :meth:`NeighborList.build`), or within ``reach_large`` of the
+    surface of a large body, gets ``hs_full``, the others ``hs_quiet``.
+    Large bodies get ``hs_full`` (unused: their lists have their own skin).
+    This only decides which pairs are listed; the rebuild criterion (a body
+    moved more than its own half skin) keeps the list complete whatever the
+    choice."""
+    n = x.shape[0]
+    active = np.zeros(nx * ny * nz, np.bool_)
+    for i in range(n):
+        if small[i] and moving[i]:
             for oz in (-1, 0, 1):
                 zz = _wrap_cell(cell_xyz[i, 2] + oz, nz)
                 for oy in (-1, 0, 1):
@@ -404,11 +410,14 @@ class NeighborList:
         one skin for all).  Each small body k has its own half skin h_k; a pair
         is listed when its gap is below h_i + h_j, and the list stays complete
         as long as no body moved more than its own h_k (the integrator's
-        rebuild test).  With ``quiet_skin < skin`` every build after the first
-        gives h_k = skin/2 to the bodies near motion (see
+        rebuild test).  With ``quiet_skin < skin`` every build gives
+        h_k = skin/2 to the bodies near motion (see
         :func:`_adaptive_half_skins`) and quiet_skin/2 to the rest: a resting
         target then lists few pairs that are not in contact, while the moving
-        bodies keep the full skin and set the rebuild interval.
+        bodies keep the full skin and set the rebuild interval.  Motion is
+        what moved more than quiet_skin/4 since the previous build; the first
+        build is told which bodies move (:meth:`build`), or gives every body
+        the full skin.
     """
 
     def __init__(self, radius: np.ndarray, box, skin: float, skin_large: float | None = None,
@@ -495,24 +504,35 @@ class NeighborList:
         return np.concatenate([order.astype(np.int64), self.large_ids])
 
     def build(self, x: np.ndarray, radius: np.ndarray,
-              half_skin: np.ndarray | float | None = None) -> None:
+              half_skin: np.ndarray | float | None = None,
+              moving: np.ndarray | None = None) -> None:
         """Rebuild the grid, the Verlet list and the large bodies' lists at positions x [m].
 
         ``half_skin`` [m], (N,) or one value for all, imposes the per-body half
         skins (a replay, or a full-skin build);
         by default they are chosen as described in the class docstring, from
-        the displacements since the previous build (``x_ref``)."""
+        the displacements since the previous build (``x_ref``).  A build
+        without a previous one has no displacements to go by: ``moving``, a
+        mask of the bodies that are in motion (the integrator passes those
+        with a non-zero velocity), then says where the full skin goes; without
+        it every body gets the full skin."""
         zmin, nz, cell_start, cell_items, cell_xyz = self.bin(x)
         b = self.box
         n = len(radius)
         if len(self.half_skin) != n:
             self.half_skin = np.full(n, 0.5 * self.skin)
             self.lim2 = self.half_skin ** 2
+        history = self.stats.builds > 0 and len(self.x_ref) == n
         if half_skin is not None:
             self.half_skin[:] = half_skin
-        elif self.quiet_skin < self.skin and self.stats.builds > 0 and len(self.x_ref) == n:
-            _adaptive_half_skins(x, self.x_ref, radius, self.small, self.large_ids, b.lx, b.ly,
-                                 self.nx, self.ny, nz, cell_xyz, 0.25 * self.quiet_skin,
+        elif self.quiet_skin < self.skin and (history or moving is not None):
+            if history:
+                moving = np.empty(n, np.bool_)
+                _moved_since(x, self.x_ref, self.small, b.lx, b.ly, 0.25 * self.quiet_skin, moving)
+            elif len(moving) != n:
+                raise ValueError(f"moving must be a mask of the {n} bodies, got length {len(moving)}")
+            _adaptive_half_skins(x, np.asarray(moving, np.bool_), radius, self.small,
+                                 self.large_ids, b.lx, b.ly, self.nx, self.ny, nz, cell_xyz,
                                  self.skin_large + 2.0 * self.cs_z, 0.5 * self.quiet_skin,
                                  0.5 * self.skin, self.half_skin)
         else:
@@ -521,8 +541,8 @@ class NeighborList:
         if len(self.count) != n:
             self.count = np.zeros(n, np.int32)
         while True:
-            # (re)allocated when too small, or more than twice too large (the
-            # first build gives every body the full skin, later ones need less)
+            # (re)allocated when too small, or more than twice too large (a
+            # full-skin build lists twice the pairs of an adaptive one)
             if not n * self.cap <= len(self.index) <= 2 * n * self.cap:
                 self.index = np.empty(n * self.cap, np.int32)
             _verlet_rows(x, radius, self.half_skin, b.lx, b.ly, self.nx, self.ny, nz, cell_start,

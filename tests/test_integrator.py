@@ -339,11 +339,14 @@ def _impact_on_fcc_block():
 def test_quiet_skins_never_miss_a_contact():
     """With per-body skins (the default quiet_skin), at every step of an impact
     on a resting block every touching pair is in the lists (brute force over
-    all pairs)."""
+    all pairs).  The first build already gives the resting grains away from
+    the two impactors the quiet skin."""
     st = _impact_on_fcc_block()
     sim = Simulation(st, MAT)
     nl = sim.nlist
     assert sim.quiet_skin < sim.skin
+    h = nl.half_skin[nl.small]
+    assert nl.stats.builds == 1 and np.any(h == 0.5 * sim.quiet_skin) and np.any(h == 0.5 * sim.skin)
     mixed = False
     for step in range(500):
         sim.run(1)

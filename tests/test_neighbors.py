@@ -357,6 +357,38 @@ def test_adaptive_half_skins_follow_the_motion():
     assert as_set(nl.pairs()) == as_set(ref)
 
 
+def test_first_build_told_which_bodies_move():
+    """A first build has no displacements to go by: given the moving bodies, it
+    gives the full half skin to the grains within one cell of a moving one and
+    near the large body, quiet_skin/2 to the rest; the list is that of these
+    half skins.  A mask of the wrong length is refused."""
+    rng = np.random.default_rng(12)
+    box = Box(lx=30 * R, ly=30 * R, zlo=0.0, zhi=20 * R)
+    x = rng.uniform(0, 1, (900, 3)) * [box.lx, box.ly, box.zhi]
+    radius = np.full(len(x), R)
+    radius[0] = 3 * R
+    x[0] = [5 * R, 5 * R, 15 * R]
+    skin, quiet, skin_large = 0.4 * R, 0.02 * R, 1.0 * R
+    d_large = np.linalg.norm(min_image(x - x[0], box), axis=1)
+    k = int(np.argmax(np.linalg.norm(min_image(x - [20 * R, 20 * R, 10 * R], box), axis=1) < 3 * R))
+    assert k != 0
+    moving = np.zeros(len(x), bool)
+    moving[k] = True
+    nl = NeighborList(radius, box, skin, skin_large, quiet_skin=quiet)
+    with pytest.raises(ValueError, match="mask of the 900 bodies"):
+        nl.build(x, radius, moving=moving[:-1])
+    nl.build(x, radius, moving=moving)
+    near_large = d_large < radius + 3 * R + skin_large + 2 * nl.cs_z
+    dk = np.abs(min_image(x - x[k], box))
+    cell = np.array([nl.cs_x, nl.cs_y, nl.cs_z])
+    surely_near = np.all(dk < cell, axis=1)
+    surely_far = np.any(dk > 2 * cell, axis=1)
+    assert surely_near.sum() >= 3 and np.all(nl.half_skin[surely_near] == skin / 2)
+    assert np.all(nl.half_skin[near_large] == skin / 2)
+    assert np.all(nl.half_skin[surely_far & ~near_large] == quiet / 2)
+    ref = reference_pairs_per_body(x, radius, box, nl.half_skin, skin_large, 1.5 * R)
+    assert as_set(nl.pairs()) == as_set(ref)
+
 def test_quiet_skin_is_validated():
     with pytest.raises(ValueError, match="quiet_skin"):
         NeighborList(np.full(3, R), Box(lx=10 * R, ly=10 * R, zlo=0, zhi=10 * R), 0.15 * R,
