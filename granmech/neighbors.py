@@ -30,6 +30,11 @@ large bodies' (the projectile's) own candidate lists.
   rebuilds as soon as a body has moved more than its own.  Grains near
   motion get skin/2, resting ones quiet_skin/2 (:func:`_adaptive_half_skins`),
   from the first build on.
+* Given the velocities, a build may list each moving body at a position
+  ahead of it on its path (``lead``, :func:`_lead_positions`): a body moving
+  straight then crosses its half skin after (1 + lead) h_k instead of h_k,
+  and the list lives longer.  The list and the rebuild test use these
+  positions (``x_ref``); which pairs it must hold does not change.
 
 No pair is ever dropped: rows grow on overflow, and the growth is counted in
 :class:`NeighborStats`.
@@ -221,6 +226,47 @@ def _verlet_rows(x, radius, hs, lx, ly, nx, ny, nz, cell_start, cell_items, cell
                         cnt = _scan_range(i, x, radius, hs, lx, ly, cell_items, cell_start[cc],
                                           cell_start[cc + 1], index, base, cnt, cap, i + 1)
         count[i] = cnt
+
+
+@njit(cache=True)
+def _lead_positions(x, v, small, hs, lead, hs_full, lx, ly, out):
+    """List positions [m] ahead of the small bodies on their paths (into ``out``).
+
+    Every small body k is listed at x_k + v_k tau_k (x, y wrapped into the
+    box), tau_k = min(tau, lead h_k / |v_k|) with tau = lead hs_full / v_max
+    (v_max: the fastest small body): the fastest body moving with the full
+    half skin is placed lead h_k behind its list position, slower ones in
+    proportion to their speed, and none further than lead h_k -- so every
+    body starts within its half skin, and one moving straight on crosses it
+    after travelling (1 + lead) h_k instead of h_k.  Large bodies (and any
+    body with a non-finite velocity, which stops the run anyway) stay where
+    they are.  Returns whether any body was moved."""
+    n = x.shape[0]
+    vmax = 0.0
+    for i in range(n):
+        if small[i]:
+            s2 = v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]
+            if math.isfinite(s2) and s2 > vmax:
+                vmax = s2
+    vmax = math.sqrt(vmax)
+    out[:] = x
+    if vmax == 0.0 or lead == 0.0:
+        return False
+    tau = lead * hs_full / vmax
+    for i in range(n):
+        if not small[i]:
+            continue
+        sp = math.sqrt(v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2])
+        if not (sp > 0.0 and math.isfinite(sp)):
+            continue
+        t = min(tau, lead * hs[i] / sp)
+        for k in range(3):
+            out[i, k] = x[i, k] + t * v[i, k]
+        for k, L in ((0, lx), (1, ly)):
+            out[i, k] -= L * math.floor(out[i, k] / L)
+            if out[i, k] >= L:          # round-off of a tiny negative coordinate
+                out[i, k] -= L
+    return True
 
 
 @njit(cache=True)
@@ -418,12 +464,18 @@ class NeighborList:
         what moved more than quiet_skin/4 since the previous build; the first
         build is told which bodies move (:meth:`build`), or gives every body
         the full skin.
+    lead : with the velocities given to :meth:`build`, each small body is
+        listed up to ``lead`` times its half skin ahead of it on its path
+        (:func:`_lead_positions`; 0, the default, lists them where they are).
     """
 
     def __init__(self, radius: np.ndarray, box, skin: float, skin_large: float | None = None,
                  small_radius: float | None = None, nchunks: int = 16,
-                 quiet_skin: float | None = None):
+                 quiet_skin: float | None = None, lead: float = 0.0):
         radius = np.asarray(radius, dtype=np.float64)
+        if not (0.0 <= lead < 1.0):
+            raise ValueError(f"lead must lie in [0, 1) (a fraction of the half skin), got {lead!r}")
+        self.lead = float(lead)
         if skin <= 0:
             raise ValueError(f"skin must be a positive length in m, got {skin!r}")
         self.box = box
@@ -505,7 +557,7 @@ class NeighborList:
 
     def build(self, x: np.ndarray, radius: np.ndarray,
               half_skin: np.ndarray | float | None = None,
-              moving: np.ndarray | None = None) -> None:
+              moving: np.ndarray | None = None, velocity: np.ndarray | None = None) -> None:
         """Rebuild the grid, the Verlet list and the large bodies' lists at positions x [m].
 
         ``half_skin`` [m], (N,) or one value for all, imposes the per-body half
@@ -515,7 +567,9 @@ class NeighborList:
         without a previous one has no displacements to go by: ``moving``, a
         mask of the bodies that are in motion (the integrator passes those
         with a non-zero velocity), then says where the full skin goes; without
-        it every body gets the full skin."""
+        it every body gets the full skin.  ``velocity`` [m/s] (N, 3), with
+        ``lead`` > 0, lists the moving bodies ahead of x on their paths
+        (:func:`_lead_positions`); ``x_ref`` then holds those positions."""
         zmin, nz, cell_start, cell_items, cell_xyz = self.bin(x)
         b = self.box
         n = len(radius)
@@ -538,6 +592,12 @@ class NeighborList:
         else:
             self.half_skin[:] = 0.5 * self.skin
         np.multiply(self.half_skin, self.half_skin, out=self.lim2)
+        if velocity is not None and self.lead > 0.0:
+            x_list = np.empty_like(x)
+            if _lead_positions(x, velocity, self.small, self.half_skin, self.lead, 0.5 * self.skin,
+                               b.lx, b.ly, x_list):
+                x = x_list
+                zmin, nz, cell_start, cell_items, cell_xyz = self.bin(x)
         if len(self.count) != n:
             self.count = np.zeros(n, np.int32)
         while True:

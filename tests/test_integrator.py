@@ -18,7 +18,7 @@ import pytest
 
 from conftest import (approx, R0, angular_momentum, delta_equ, fcc_cluster, hertz_time, jittered_cubic_cluster,
                       kinetic_energy, reduced_modulus, reduced_radius, sphere_mass)
-from granmech.integrator import SKIN_R, Simulation, SimulationError
+from granmech.integrator import LIST_LEAD, SKIN_R, Simulation, SimulationError
 from granmech.neighbors import brute_force_pairs
 from granmech.material import ETA_DT_LIMITS, Material, ParameterError
 from granmech.state import Box, State
@@ -296,8 +296,10 @@ def test_restore_replays_per_body_skins():
 
 
 def test_list_rebuilt_when_a_grain_moves_half_the_skin():
-    """One grain flies at v = 1 m/s past a resting one: the Verlet list is rebuilt each time its
-    displacement since the last build exceeds skin/2, i.e. every k = floor(skin/(2 v dt)) + 1 steps."""
+    """One grain flies at v = 1 m/s past a resting one.  Each build lists it
+    LIST_LEAD skin/2 ahead on its path (it is the fastest body), so the list is
+    rebuilt each time it has moved (1 + LIST_LEAD) skin/2 since the build, i.e.
+    every k = floor((1 + LIST_LEAD) skin/(2 v dt)) + 1 steps."""
     v = 1.0
     box = Box(40 * R0, 40 * R0, 0, 40 * R0)
     x = np.array([[10 * R0, 10 * R0, 5 * R0], [30 * R0, 30 * R0, 5 * R0]])
@@ -306,7 +308,9 @@ def test_list_rebuilt_when_a_grain_moves_half_the_skin():
     sim = Simulation(st, MAT)
     skin = sim.skin
     assert skin == approx(SKIN_R * R0)
-    k = math.floor(skin / 2 / (v * DT0)) + 1
+    assert 0 < LIST_LEAD < 1
+    np.testing.assert_allclose(sim.nlist.x_ref[0] - x[0], [0, 0, LIST_LEAD * skin / 2], rtol=1e-12)
+    k = math.floor((1 + LIST_LEAD) * skin / 2 / (v * DT0)) + 1
     assert sim.nlist.stats.builds == 1
     sim.run(k - 1)
     assert sim.nlist.stats.builds == 1
@@ -340,9 +344,10 @@ def test_quiet_skins_never_miss_a_contact():
     """With per-body skins (the default quiet_skin), at every step of an impact
     on a resting block every touching pair is in the lists (brute force over
     all pairs).  The first build already gives the resting grains away from
-    the two impactors the quiet skin."""
+    the two impactors the quiet skin; the moving grains are listed ahead on
+    their paths.  (A skin of 0.15 R, for several rebuilds in 500 steps.)"""
     st = _impact_on_fcc_block()
-    sim = Simulation(st, MAT)
+    sim = Simulation(st, MAT, skin=0.15 * R0)
     nl = sim.nlist
     assert sim.quiet_skin < sim.skin
     h = nl.half_skin[nl.small]

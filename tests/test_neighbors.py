@@ -389,6 +389,52 @@ def test_first_build_told_which_bodies_move():
     ref = reference_pairs_per_body(x, radius, box, nl.half_skin, skin_large, 1.5 * R)
     assert as_set(nl.pairs()) == as_set(ref)
 
+def test_moving_bodies_listed_ahead_on_their_paths():
+    """With velocities and lead > 0 a build lists each small body at
+    x + v tau_k, tau_k = min(lead (skin/2) / v_max, lead h_k / |v_k|) (x, y
+    wrapped): the fastest body lead h ahead, slower ones in proportion to their
+    speed, none further than lead h_k (a fast one given the quiet skin), the
+    large body where it is.  x_ref holds these positions and the list is that of
+    the half skins at them."""
+    rng = np.random.default_rng(13)
+    box = Box(lx=30 * R, ly=30 * R, zlo=0.0, zhi=20 * R)
+    x = rng.uniform(0, 1, (900, 3)) * [box.lx, box.ly, box.zhi]
+    radius = np.full(len(x), R)
+    radius[0] = 3 * R
+    x[0] = [5 * R, 5 * R, 15 * R]
+    skin, quiet, skin_large, lead = 0.4 * R, 0.02 * R, 1.0 * R, 0.75
+    v = np.zeros_like(x)
+    v[0] = [0.0, 0.0, -50.0]                       # the large body: never moved
+    fast = int(np.argmin(np.abs(x[:, 0] - 0.01 * R) + 10 * (x[:, 2] < 3 * R) + 10 * (x[:, 2] > 17 * R)))
+    v[1:50] = rng.normal(0.0, 1.0, (49, 3))        # slower ones
+    v[fast] = [-20.0, 0.0, 0.0]                    # near x = 0, moving out: wraps
+    moving = np.any(v != 0, axis=1)
+    nl = NeighborList(radius, box, skin, skin_large, quiet_skin=quiet, lead=lead)
+    nl.build(x, radius, moving=moving, velocity=v)
+    h = nl.half_skin
+    sp = np.linalg.norm(v, axis=1)
+    small = nl.small
+    tau = lead * (skin / 2) / sp[small].max()
+    t = np.minimum(tau, lead * h / np.where(sp > 0, sp, 1.0))
+    expect = x + v * t[:, None]
+    expect[~small] = x[~small]
+    expect[:, :2] %= [box.lx, box.ly]
+    np.testing.assert_allclose(nl.x_ref, expect, rtol=0, atol=1e-12 * R)
+    assert h[fast] == skin / 2 and expect[fast, 0] > 29 * R     # lead h behind, wrapped
+    np.testing.assert_allclose(np.linalg.norm(min_image(expect[[fast]] - x[[fast]], box)), lead * skin / 2)
+    shift = np.linalg.norm(min_image(nl.x_ref - x, box), axis=1)
+    assert np.all(shift <= lead * h * (1 + 1e-12))
+    ref = reference_pairs_per_body(nl.x_ref, radius, box, h, skin_large, 1.5 * R)
+    assert as_set(nl.pairs()) == as_set(ref)
+    # imposed half skins: the fast body given the quiet one moves only lead h_k ahead
+    hs = np.full(len(x), skin / 2)
+    hs[fast] = quiet / 2
+    nl.build(x, radius, half_skin=hs, velocity=v)
+    np.testing.assert_allclose(np.linalg.norm(min_image(nl.x_ref[[fast]] - x[[fast]], box)),
+                               lead * quiet / 2, rtol=1e-9)
+    with pytest.raises(ValueError, match="lead"):
+        NeighborList(radius, box, skin, skin_large, quiet_skin=quiet, lead=1.0)
+
 def test_quiet_skin_is_validated():
     with pytest.raises(ValueError, match="quiet_skin"):
         NeighborList(np.full(3, R), Box(lx=10 * R, ly=10 * R, zlo=0, zhi=10 * R), 0.15 * R,
