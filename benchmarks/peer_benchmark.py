@@ -99,6 +99,25 @@ def state_arrays(state) -> dict:
             "zhi": b.zhi}
 
 
+def code_under_test() -> dict:
+    """Which granmech ran: its package directory, and the git revision of the
+    checkout it lives in (with ``+dirty`` for uncommitted changes; None outside
+    a checkout) -- an installed copy in site-packages is not the checkout."""
+    import subprocess
+
+    import granmech
+    path = os.path.dirname(os.path.abspath(granmech.__file__))
+    try:
+        rev = subprocess.run(["git", "-C", path, "rev-parse", "--short", "HEAD"], check=True,
+                             capture_output=True, text=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", path, "status", "--porcelain", "--", "."], check=True,
+                               capture_output=True, text=True).stdout.strip()
+        rev += "+dirty" if dirty else ""
+    except (OSError, subprocess.CalledProcessError):
+        rev = None
+    return {"granmech_path": path, "git_revision": rev}
+
+
 # ------------------------------------------------------------------ main
 #: the acceptance numbers of issue 7 (2 cores, the phi = 0.267 paper target at 30 m/s)
 TARGET_RATE, TARGET_RATIO = 3.3e7, 3.0
@@ -165,10 +184,12 @@ def main(argv=None) -> int:
     side = a.side if (a.side is not None or a.n is not None) else 93.0
 
     mat, state, t_build = build_workload(a.phi, side, a.n, a.v, a.seed)
+    code = code_under_test()
+    print(f"granmech {code['granmech_path']} (git {code['git_revision']})")
     print(f"workload: {state.n} bodies (phi = {a.phi}, side {side if side else 'from n'} R), "
           f"target built in {t_build:.1f} s; {a.steps} steps at dt = {a.dt:g} s")
     out = {"phi": a.phi, "side_R": side, "n": a.n, "steps": a.steps, "dt": a.dt,
-           "bodies": int(state.n), "cpu_count": os.cpu_count()}
+           "bodies": int(state.n), "cpu_count": os.cpu_count(), **code}
 
     rounds = []
     for k in range(a.repeat):
