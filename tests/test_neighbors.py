@@ -317,17 +317,32 @@ def test_per_body_half_skins(seed):
     assert as_set(nl.pairs()) == as_set(reference_pairs(x, radius, box, skin, skin_large, 1.5 * R))
 
 
+def _grains_and_large_body(rng):
+    """900 bodies placed at random in a 30 x 30 x 20 R box, body 0 a 3R one at
+    (5, 5, 15) R: (box, x, radius)."""
+    box = Box(lx=30 * R, ly=30 * R, zlo=0.0, zhi=20 * R)
+    x = rng.uniform(0, 1, (900, 3)) * [box.lx, box.ly, box.zhi]
+    radius = np.full(len(x), R)
+    radius[0] = 3 * R
+    x[0] = [5 * R, 5 * R, 15 * R]
+    return box, x, radius
+
+
+def _cells_around(nl, x, k, box):
+    """Masks of the bodies surely within the 27 cells around body k's, and
+    surely outside them."""
+    dk = np.abs(min_image(x - x[k], box))
+    cell = np.array([nl.cs_x, nl.cs_y, nl.cs_z])
+    return np.all(dk < cell, axis=1), np.any(dk > 2 * cell, axis=1)
+
+
 def test_adaptive_half_skins_follow_the_motion():
     """After a build, the next one gives the full half skin skin/2 to the grains
     within one cell of a grain that moved more than quiet_skin/4, and to those
     near the large body; quiet_skin/2 to the rest.  The list is that of these
     half skins."""
     rng = np.random.default_rng(11)
-    box = Box(lx=30 * R, ly=30 * R, zlo=0.0, zhi=20 * R)
-    x = rng.uniform(0, 1, (900, 3)) * [box.lx, box.ly, box.zhi]
-    radius = np.full(len(x), R)
-    radius[0] = 3 * R
-    x[0] = [5 * R, 5 * R, 15 * R]
+    box, x, radius = _grains_and_large_body(rng)
     skin, quiet, skin_large = 0.4 * R, 0.02 * R, 1.0 * R
     nl = NeighborList(radius, box, skin, skin_large, quiet_skin=quiet)
     nl.build(x, radius)
@@ -345,10 +360,7 @@ def test_adaptive_half_skins_follow_the_motion():
     x2[k, 2] += 0.3 * quiet
     x2[k2, 2] += 0.2 * quiet
     nl.build(x2, radius)
-    dk = np.abs(min_image(x2 - x2[k], box))
-    cell = np.array([nl.cs_x, nl.cs_y, nl.cs_z])
-    surely_near = np.all(dk < cell, axis=1)              # in one of the 27 cells around k's
-    surely_far = np.any(dk > 2 * cell, axis=1)           # outside them
+    surely_near, surely_far = _cells_around(nl, x2, k, box)
     assert np.all(nl.half_skin[surely_near] == skin / 2)
     assert surely_near.sum() >= 3
     assert np.all(nl.half_skin[surely_far & ~near_large] == quiet / 2)   # k2 (0.2 < 1/4) is quiet
@@ -363,11 +375,7 @@ def test_first_build_told_which_bodies_move():
     near the large body, quiet_skin/2 to the rest; the list is that of these
     half skins.  A mask of the wrong length is refused."""
     rng = np.random.default_rng(12)
-    box = Box(lx=30 * R, ly=30 * R, zlo=0.0, zhi=20 * R)
-    x = rng.uniform(0, 1, (900, 3)) * [box.lx, box.ly, box.zhi]
-    radius = np.full(len(x), R)
-    radius[0] = 3 * R
-    x[0] = [5 * R, 5 * R, 15 * R]
+    box, x, radius = _grains_and_large_body(rng)
     skin, quiet, skin_large = 0.4 * R, 0.02 * R, 1.0 * R
     d_large = np.linalg.norm(min_image(x - x[0], box), axis=1)
     k = int(np.argmax(np.linalg.norm(min_image(x - [20 * R, 20 * R, 10 * R], box), axis=1) < 3 * R))
@@ -379,10 +387,7 @@ def test_first_build_told_which_bodies_move():
         nl.build(x, radius, moving=moving[:-1])
     nl.build(x, radius, moving=moving)
     near_large = d_large < radius + 3 * R + skin_large + 2 * nl.cs_z
-    dk = np.abs(min_image(x - x[k], box))
-    cell = np.array([nl.cs_x, nl.cs_y, nl.cs_z])
-    surely_near = np.all(dk < cell, axis=1)
-    surely_far = np.any(dk > 2 * cell, axis=1)
+    surely_near, surely_far = _cells_around(nl, x, k, box)
     assert surely_near.sum() >= 3 and np.all(nl.half_skin[surely_near] == skin / 2)
     assert np.all(nl.half_skin[near_large] == skin / 2)
     assert np.all(nl.half_skin[surely_far & ~near_large] == quiet / 2)
@@ -397,11 +402,7 @@ def test_moving_bodies_listed_ahead_on_their_paths():
     large body where it is.  x_ref holds these positions and the list is that of
     the half skins at them."""
     rng = np.random.default_rng(13)
-    box = Box(lx=30 * R, ly=30 * R, zlo=0.0, zhi=20 * R)
-    x = rng.uniform(0, 1, (900, 3)) * [box.lx, box.ly, box.zhi]
-    radius = np.full(len(x), R)
-    radius[0] = 3 * R
-    x[0] = [5 * R, 5 * R, 15 * R]
+    box, x, radius = _grains_and_large_body(rng)
     skin, quiet, skin_large, lead = 0.4 * R, 0.02 * R, 1.0 * R, 0.75
     v = np.zeros_like(x)
     v[0] = [0.0, 0.0, -50.0]                       # the large body: never moved
