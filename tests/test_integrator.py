@@ -309,7 +309,8 @@ def test_list_rebuilt_when_a_grain_moves_half_the_skin():
     skin = sim.skin
     assert skin == approx(SKIN_R * R0)
     assert 0 < LIST_LEAD < 1
-    np.testing.assert_allclose(sim.nlist.x_ref[0] - x[0], [0, 0, LIST_LEAD * skin / 2], rtol=1e-12)
+    k0 = int(np.flatnonzero(st.ids == 1)[0])       # the moving grain (bodies may be reordered)
+    np.testing.assert_allclose(sim.nlist.x_ref[k0] - x[0], [0, 0, LIST_LEAD * skin / 2], rtol=1e-12)
     k = math.floor((1 + LIST_LEAD) * skin / 2 / (v * DT0)) + 1
     assert sim.nlist.stats.builds == 1
     sim.run(k - 1)

@@ -394,6 +394,7 @@ def test_first_build_told_which_bodies_move():
     ref = reference_pairs_per_body(x, radius, box, nl.half_skin, skin_large, 1.5 * R)
     assert as_set(nl.pairs()) == as_set(ref)
 
+
 def test_moving_bodies_listed_ahead_on_their_paths():
     """With velocities and lead > 0 a build lists each small body at
     x + v tau_k, tau_k = min(lead (skin/2) / v_max, lead h_k / |v_k|) (x, y
@@ -435,6 +436,7 @@ def test_moving_bodies_listed_ahead_on_their_paths():
                                lead * quiet / 2, rtol=1e-9)
     with pytest.raises(ValueError, match="lead"):
         NeighborList(radius, box, skin, skin_large, quiet_skin=quiet, lead=1.0)
+
 
 def test_quiet_skin_is_validated():
     with pytest.raises(ValueError, match="quiet_skin"):
