@@ -4,7 +4,8 @@
 One command, both codes, the same machine, the same invocation::
 
     bash benchmarks/lammps_setup.sh                       # once
-    python3 benchmarks/peer_benchmark.py                  # phi = 26.7 %, 93 R, 2000 steps
+    python3 benchmarks/peer_benchmark.py                  # phi = 26.7 %, 93 R, 2000 steps, 5 rounds,
+                                                          # granmech with and without its ledger (~5 min)
     python3 benchmarks/peer_benchmark.py --n 5000 --steps 1000 --json out.json
 
 (a) builds the paper target (``granmech.bench.bench_state``: target builder +
@@ -166,9 +167,10 @@ def main(argv=None) -> int:
     ap.add_argument("--idle-wait", type=float, default=60.0,
                     help="seconds to wait for an idle machine before refusing (or --force)")
     ap.add_argument("--skip-granmech", action="store_true")
-    ap.add_argument("--ledger", choices=("on", "off", "both"), default="on",
-                    help="granmech with its energy ledger (the default), without, or both each round")
-    ap.add_argument("--repeat", type=int, default=1,
+    ap.add_argument("--ledger", choices=("on", "off", "both"), default="both",
+                    help="granmech with its energy ledger, without (LAMMPS' work), or both each "
+                         "round (the default)")
+    ap.add_argument("--repeat", type=int, default=5,
                     help="rounds of (granmech, LAMMPS), alternating; the median ratio is reported")
     ap.add_argument("--workdir", default=os.path.join(HERE, "_lammps_runs", "peer"))
     ap.add_argument("--json")
