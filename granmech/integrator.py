@@ -816,16 +816,14 @@ class Simulation:
             perm = nl.spatial_order(self.state.x)
             if np.any(perm != np.arange(len(perm))):
                 self._permute(perm)
-        # the first build has no displacements to go by: the bodies in motion
-        # are those with a velocity (a resting target then starts with quiet
-        # skins, not with the full skin until its first rebuild).  The moving
-        # bodies are listed ahead on their paths, except in the fallback
-        # build with the full skin for all (see run)
-        moving = np.any(self.state.v != 0.0, axis=1) if nl.stats.builds == 0 else None
+        # with the velocities, the first build counts the bodies with a
+        # velocity as moving (a resting target starts with quiet skins) and
+        # every build lists the moving bodies ahead on their paths; the
+        # fallback build with the full skin for all (see run) takes neither
         if uniform:
             nl.build(self.state.x, self.state.radius, 0.5 * self.skin)
         else:
-            nl.build(self.state.x, self.state.radius, None, moving, velocity=self.state.v)
+            nl.build(self.state.x, self.state.radius, velocity=self.state.v)
         self._d_small_at_large_build = 0.0
 
     def _permute(self, perm: np.ndarray) -> None:

@@ -461,9 +461,9 @@ class NeighborList:
         :func:`_adaptive_half_skins`) and quiet_skin/2 to the rest: a resting
         target then lists few pairs that are not in contact, while the moving
         bodies keep the full skin and set the rebuild interval.  Motion is
-        what moved more than quiet_skin/4 since the previous build; the first
-        build is told which bodies move (:meth:`build`), or gives every body
-        the full skin.
+        what moved more than quiet_skin/4 since the previous build; at the
+        first build, a non-zero velocity (:meth:`build`), or, without
+        velocities, every body gets the full skin.
     lead : with the velocities given to :meth:`build`, each small body is
         listed up to ``lead`` times its half skin ahead of it on its path
         (:func:`_lead_positions`; 0, the default, lists them where they are).
@@ -557,35 +557,37 @@ class NeighborList:
 
     def build(self, x: np.ndarray, radius: np.ndarray,
               half_skin: np.ndarray | float | None = None,
-              moving: np.ndarray | None = None, velocity: np.ndarray | None = None) -> None:
+              velocity: np.ndarray | None = None) -> None:
         """Rebuild the grid, the Verlet list and the large bodies' lists at positions x [m].
 
         ``half_skin`` [m], (N,) or one value for all, imposes the per-body half
         skins (a replay, or a full-skin build);
         by default they are chosen as described in the class docstring, from
-        the displacements since the previous build (``x_ref``).  A build
-        without a previous one has no displacements to go by: ``moving``, a
-        mask of the bodies that are in motion (the integrator passes those
-        with a non-zero velocity), then says where the full skin goes; without
-        it every body gets the full skin.  ``velocity`` [m/s] (N, 3), with
-        ``lead`` > 0, lists the moving bodies ahead of x on their paths
-        (:func:`_lead_positions`); ``x_ref`` then holds those positions."""
+        the displacements since the previous build (``x_ref``).  ``velocity``
+        [m/s] (N, 3), the bodies' velocities: a build without a previous one
+        has no displacements to go by and counts the bodies with a non-zero
+        velocity as moving (without velocities it gives every body the full
+        skin); with ``lead`` > 0 the moving bodies are listed ahead of x on
+        their paths (:func:`_lead_positions`), and ``x_ref`` then holds those
+        positions."""
         zmin, nz, cell_start, cell_items, cell_xyz = self.bin(x)
         b = self.box
         n = len(radius)
         if len(self.half_skin) != n:
             self.half_skin = np.full(n, 0.5 * self.skin)
             self.lim2 = self.half_skin ** 2
+        if velocity is not None and np.shape(velocity) != (n, 3):
+            raise ValueError(f"velocity must have shape ({n}, 3) (m/s), got {np.shape(velocity)}")
         history = self.stats.builds > 0 and len(self.x_ref) == n
         if half_skin is not None:
             self.half_skin[:] = half_skin
-        elif self.quiet_skin < self.skin and (history or moving is not None):
+        elif self.quiet_skin < self.skin and (history or velocity is not None):
             if history:
                 moving = np.empty(n, np.bool_)
                 _moved_since(x, self.x_ref, self.small, b.lx, b.ly, 0.25 * self.quiet_skin, moving)
-            elif len(moving) != n:
-                raise ValueError(f"moving must be a mask of the {n} bodies, got length {len(moving)}")
-            _adaptive_half_skins(x, np.asarray(moving, np.bool_), radius, self.small,
+            else:
+                moving = np.any(velocity != 0.0, axis=1)
+            _adaptive_half_skins(x, moving, radius, self.small,
                                  self.large_ids, b.lx, b.ly, self.nx, self.ny, nz, cell_xyz,
                                  self.skin_large + 2.0 * self.cs_z, 0.5 * self.quiet_skin,
                                  0.5 * self.skin, self.half_skin)

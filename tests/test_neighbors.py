@@ -370,22 +370,23 @@ def test_adaptive_half_skins_follow_the_motion():
 
 
 def test_first_build_told_which_bodies_move():
-    """A first build has no displacements to go by: given the moving bodies, it
-    gives the full half skin to the grains within one cell of a moving one and
-    near the large body, quiet_skin/2 to the rest; the list is that of these
-    half skins.  A mask of the wrong length is refused."""
+    """A first build has no displacements to go by: given the velocities, it
+    counts the bodies with one as moving and gives the full half skin to the
+    grains within one cell of a moving one and near the large body,
+    quiet_skin/2 to the rest; the list is that of these half skins.
+    Velocities of the wrong shape are refused."""
     rng = np.random.default_rng(12)
     box, x, radius = _grains_and_large_body(rng)
     skin, quiet, skin_large = 0.4 * R, 0.02 * R, 1.0 * R
     d_large = np.linalg.norm(min_image(x - x[0], box), axis=1)
     k = int(np.argmax(np.linalg.norm(min_image(x - [20 * R, 20 * R, 10 * R], box), axis=1) < 3 * R))
     assert k != 0
-    moving = np.zeros(len(x), bool)
-    moving[k] = True
+    v = np.zeros_like(x)
+    v[k] = [0.0, 0.0, 1.0]
     nl = NeighborList(radius, box, skin, skin_large, quiet_skin=quiet)
-    with pytest.raises(ValueError, match="mask of the 900 bodies"):
-        nl.build(x, radius, moving=moving[:-1])
-    nl.build(x, radius, moving=moving)
+    with pytest.raises(ValueError, match=r"velocity must have shape \(900, 3\)"):
+        nl.build(x, radius, velocity=v[:-1])
+    nl.build(x, radius, velocity=v)
     near_large = d_large < radius + 3 * R + skin_large + 2 * nl.cs_z
     surely_near, surely_far = _cells_around(nl, x, k, box)
     assert surely_near.sum() >= 3 and np.all(nl.half_skin[surely_near] == skin / 2)
@@ -410,9 +411,8 @@ def test_moving_bodies_listed_ahead_on_their_paths():
     fast = int(np.argmin(np.abs(x[:, 0] - 0.01 * R) + 10 * (x[:, 2] < 3 * R) + 10 * (x[:, 2] > 17 * R)))
     v[1:50] = rng.normal(0.0, 1.0, (49, 3))        # slower ones
     v[fast] = [-20.0, 0.0, 0.0]                    # near x = 0, moving out: wraps
-    moving = np.any(v != 0, axis=1)
     nl = NeighborList(radius, box, skin, skin_large, quiet_skin=quiet, lead=lead)
-    nl.build(x, radius, moving=moving, velocity=v)
+    nl.build(x, radius, velocity=v)
     h = nl.half_skin
     sp = np.linalg.norm(v, axis=1)
     small = nl.small
