@@ -74,12 +74,25 @@ EtaSOpt = typer.Option(None, "--eta-slide", help="sliding regularisation eta_s [
 EtaROpt = typer.Option(None, "--eta-roll", help="rolling regularisation eta_r [N m s]")
 EtaTOpt = typer.Option(None, "--eta-twist", help="twisting regularisation eta_t [N m s]")
 RadiusOpt = typer.Option(None, "--radius", help="grain radius R [m] (default 0.76e-6)")
+VSlideOpt = typer.Option(None, "--v-slide-star",
+                         help="sliding crossover speed at delta_equ [m/s] (sets eta_slide; default 6.6)")
+WRollOpt = typer.Option(None, "--omega-roll-star",
+                        help="rolling crossover rate [rad/s] (sets eta_roll; default 212)")
+WTwistOpt = typer.Option(None, "--omega-twist-star",
+                         help="twisting crossover rate at delta_equ [rad/s] (sets eta_twist; default 1.3e4)")
 
 
-def _material(gamma=None, A=None, eta_slide=None, eta_roll=None, eta_twist=None, radius=None) -> Material:
-    changes = {k: v for k, v in dict(gamma=gamma, A=A, eta_slide=eta_slide, eta_roll=eta_roll,
-                                     eta_twist=eta_twist, radius=radius).items() if v is not None}
-    return Material(**changes)
+def _friction(eta_slide=None, eta_roll=None, eta_twist=None, v_slide_star=None,
+              omega_roll_star=None, omega_twist_star=None) -> dict:
+    """The friction options that were given, as Material.replace keys."""
+    return {k: v for k, v in dict(eta_slide=eta_slide, eta_roll=eta_roll, eta_twist=eta_twist,
+                                  v_slide_star=v_slide_star, omega_roll_star=omega_roll_star,
+                                  omega_twist_star=omega_twist_star).items() if v is not None}
+
+
+def _material(gamma=None, A=None, radius=None, **friction) -> Material:
+    changes = {k: v for k, v in dict(gamma=gamma, A=A, radius=radius).items() if v is not None}
+    return Material().replace(**changes, **_friction(**friction))
 
 
 @app.command()
@@ -94,11 +107,15 @@ def materials(json_out: bool = typer.Option(False, "--json", help="print JSON (S
               gamma: Optional[float] = GammaOpt, A: Optional[float] = AOpt,
               eta_slide: Optional[float] = EtaSOpt, eta_roll: Optional[float] = EtaROpt,
               eta_twist: Optional[float] = EtaTOpt, radius: Optional[float] = RadiusOpt,
+              v_slide_star: Optional[float] = VSlideOpt, omega_roll_star: Optional[float] = WRollOpt,
+              omega_twist_star: Optional[float] = WTwistOpt,
               dt: Optional[float] = typer.Option(None, "--dt", help="time step to evaluate [s]")):
     """Material parameters and every derived quantity (SI)."""
     from .timestep import check_timestep, format_report
 
-    mat = _material(gamma, A, eta_slide, eta_roll, eta_twist, radius)
+    mat = _material(gamma, A, radius, eta_slide=eta_slide, eta_roll=eta_roll, eta_twist=eta_twist,
+                    v_slide_star=v_slide_star, omega_roll_star=omega_roll_star,
+                    omega_twist_star=omega_twist_star)
     d = {**mat.to_dict(), **mat.derived(dt)}
     if json_out:
         typer.echo(_json(d))
@@ -109,7 +126,8 @@ def materials(json_out: bool = typer.Option(False, "--json", help="print JSON (S
              "sliding_force_equ": "N", "twisting_torque_equ": "N m", "contact_period_equ": "s",
              "hertz_time_1mps": "s", "hertz_time_30mps": "s", "dt_default": "s",
              "crossover_sliding_m_per_s": "m/s", "crossover_rolling_rad_per_s": "rad/s",
-             "crossover_twisting_rad_per_s": "rad/s", **Material.UNITS}
+             "crossover_twisting_rad_per_s": "rad/s", "v_slide_star": "m/s", "omega_roll_star": "rad/s",
+             "omega_twist_star": "rad/s", **Material.UNITS}
     for k, v in d.items():
         typer.echo(f"{k:32s} {v:.6g} {units.get(k, '')}")
     typer.echo("")
@@ -128,11 +146,14 @@ def collide(v: Optional[float] = typer.Option(None, "--v", help="relative speed 
             json_out: bool = typer.Option(False, "--json", help="print JSON (SI units)"),
             gamma: Optional[float] = GammaOpt, A: Optional[float] = AOpt,
             eta_slide: Optional[float] = EtaSOpt, eta_roll: Optional[float] = EtaROpt,
-            eta_twist: Optional[float] = EtaTOpt):
+            eta_twist: Optional[float] = EtaTOpt, v_slide_star: Optional[float] = VSlideOpt,
+            omega_roll_star: Optional[float] = WRollOpt, omega_twist_star: Optional[float] = WTwistOpt):
     """A two-body collision: restitution, contact time, sticking."""
     from . import collide as col
 
-    mat = _material(gamma, A, eta_slide, eta_roll, eta_twist)
+    mat = _material(gamma, A, eta_slide=eta_slide, eta_roll=eta_roll, eta_twist=eta_twist,
+                    v_slide_star=v_slide_star, omega_roll_star=omega_roll_star,
+                    omega_twist_star=omega_twist_star)
     if scan:
         res = col.scan(mat, projectile=projectile)
         if json_out:
@@ -352,6 +373,8 @@ def impact(target_file: Optional[Path] = typer.Argument(None, help="target HDF5 
            frame_every: Optional[float] = typer.Option(None, "--frame-every", help="snapshot cadence [s]"),
            A: Optional[float] = AOpt, eta_slide: Optional[float] = EtaSOpt,
            eta_roll: Optional[float] = EtaROpt, eta_twist: Optional[float] = EtaTOpt,
+           v_slide_star: Optional[float] = VSlideOpt, omega_roll_star: Optional[float] = WRollOpt,
+           omega_twist_star: Optional[float] = WTwistOpt,
            resume: Optional[Path] = typer.Option(None, "--resume", help="continue a killed run"),
            overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing run file"),
            quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
@@ -381,8 +404,10 @@ def impact(target_file: Optional[Path] = typer.Argument(None, help="target HDF5 
                          ("t_max", t_max), ("E_th", E_th), ("frame_every", frame_every)):
             if val is not None:
                 over[key] = val
-        mat_over = {k: val for k, val in (("A", A), ("eta_slide", eta_slide), ("eta_roll", eta_roll),
-                                          ("eta_twist", eta_twist)) if val is not None}
+        mat_over = _friction(eta_slide, eta_roll, eta_twist, v_slide_star, omega_roll_star,
+                             omega_twist_star)
+        if A is not None:
+            mat_over["A"] = A
         if config is not None:
             cfg = ImpactConfig.from_toml(config, over)
         else:

@@ -2,7 +2,8 @@
 
 Every key has a type, a unit, a default and a range.  A TOML file holds the
 keys at top level and, optionally, a ``[material]`` table overriding fields of
-the target's material (A and the friction viscosities; gamma must equal the
+the target's material (A, the friction viscosities or their crossover rates
+v_slide_star [m/s], omega_roll_star, omega_twist_star [rad/s]; gamma must equal the
 target's: a target is built for one gamma, SPEC §3).  Unknown keys and
 out-of-range values are errors whose message names the key and its unit.
 
@@ -24,7 +25,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .material import Material, ParameterError
+from .material import CROSSOVERS, Material, ParameterError
 
 def read_toml(path: str | Path, what: str) -> dict:
     """The table of a TOML file; clear errors for a missing or malformed file."""
@@ -146,9 +147,9 @@ class ImpactConfig:
         num("energy_tolerance", 0.0, lo_open=True)
         if not isinstance(self.material, dict):
             raise ParameterError("[material] must be a table of material fields")
-        unknown = set(self.material) - set(Material.UNITS)
+        unknown = set(self.material) - set(Material.UNITS) - set(CROSSOVERS)
         if unknown:
-            raise ParameterError(f"unknown material key(s) {sorted(unknown)}; known: {list(Material.UNITS)}")
+            raise ParameterError(f"unknown material key(s) {sorted(unknown)}; known: {[*Material.UNITS, *CROSSOVERS]}")
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)

@@ -10,7 +10,9 @@ Geometry of a pair (i, j): d = |x_i - x_j| (minimum image), n = (x_i - x_j)/d
 delta_dot = -(v_i - v_j) . n.  Nothing acts for delta <= 0.
 
 The kernel parameter vector ``p`` is :meth:`granmech.material.Material.kernel_params`:
-``p = [M, G, gamma, xi, A, eta_slide, eta_roll, eta_twist]``.
+``p = [M, G, gamma, xi, A, eta_slide, eta_roll, eta_twist, dt]``; with dt = 0 the
+friction laws are the continuous ones, with the time step of the integrator
+they are its implicit update (:func:`implicit_viscosity`).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import math
 from numba import njit
 
 # indices into the kernel parameter vector
-P_M, P_G, P_GAMMA, P_XI, P_A, P_ETA_S, P_ETA_R, P_ETA_T = range(8)
+P_M, P_G, P_GAMMA, P_XI, P_A, P_ETA_S, P_ETA_R, P_ETA_T, P_DT = range(9)
 #: number of dissipation channels: normal damping, sliding, rolling, twisting
 N_CHANNELS = 4
 #: outputs of :func:`pair_interaction` that the integrator adds to the bodies:
@@ -104,6 +106,26 @@ def regularised_factor(threshold, eta, rate):
 
 
 @njit(cache=True, inline="always")
+def implicit_viscosity(eta, dt, k):
+    """Viscosity of one step of the backward-Euler update of a friction law [kg/s or N m s].
+
+    A contact whose relative motion u feels -eta u and whose two bodies give
+    it the inverse inertia k (their shares, see below) obeys
+    u_{n+1} = u_n - dt k eta u_{n+1}, so u_{n+1} = u_n / (1 + eta dt k): the
+    explicit force of the viscosity eta / (1 + eta dt k) at u_n gives exactly
+    this step.  It tends to eta as dt -> 0 and to 1/(dt k) (the force that
+    stops the relative motion in one step) as eta -> infinity.
+
+    k = Z_i w_i + Z_j w_j, where w is a body's part of the contact's inverse
+    effective mass (1/m + a^2/I for sliding, 1/I for rolling and twisting) and
+    Z its number of contacts: each body lends an equal share of its inertia to
+    each of its contacts, so that the viscous couplings of a body sum to at
+    most 1/dt whatever their number.  docs/physics.md, "The friction update".
+    """
+    return eta / (1.0 + eta * dt * k)
+
+
+@njit(cache=True, inline="always")
 def sliding_threshold(a, G):
     """Saturated sliding force f_slide = G pi a^2 / 2 [N] (SPEC §2.2)."""
     return 0.5 * G * math.pi * a * a
@@ -123,12 +145,14 @@ def twisting_threshold(a, G):
 
 @njit(cache=True, inline="always")
 def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
-                     wix, wiy, wiz, wjx, wjy, wjz, ri, rj, p):
+                     wix, wiy, wiz, wjx, wjy, wjz, ri, rj, zmi, zii, zmj, zij, p):
     """Forces and torques of one pair (SPEC §2.1-2.4).
 
     (dx, dy, dz) = x_i - x_j (minimum image) [m]; v, w: velocities [m/s] and
-    angular velocities [rad/s] of i and j; ri, rj radii [m]; p the kernel
-    parameter vector.
+    angular velocities [rad/s] of i and j; ri, rj radii [m]; zmi = Z_i/m_i
+    [1/kg] and zii = Z_i/I_i [1/(kg m^2)] (and the same for j) the inertia
+    shares of the implicit friction update (:func:`implicit_viscosity`; zero
+    for a body held fixed); p the kernel parameter vector.
 
     Returns a tuple of 31 floats:
 
@@ -154,6 +178,7 @@ def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
     Rolling (SPEC §2.3): w_r = tangential part of (w_i - w_j), torque on i
     -min(D_r, eta_r |w_r|) w_r/|w_r|, opposite on j.  Twisting (SPEC §2.4):
     w_tw = normal part of (w_i - w_j), torque -min(D_t, eta_t |w_tw|) w_tw/|w_tw|.
+    Each eta is the step's :func:`implicit_viscosity` (eta itself for dt = 0).
     """
     d2 = dx * dx + dy * dy + dz * dz
     rsum = ri + rj
@@ -208,7 +233,9 @@ def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
     vtz = vcz - vcn * nz
     vt = math.sqrt(vtx * vtx + vty * vty + vtz * vtz)
     # F_t = -fac v_t (zero for v_t = 0, and for a = 0)
-    fac = regularised_factor(sliding_threshold(a, G), p[P_ETA_S], vt)
+    dt = p[P_DT]
+    ks = zmi + ai * ai * zii + zmj + aj * aj * zij
+    fac = regularised_factor(sliding_threshold(a, G), implicit_viscosity(p[P_ETA_S], dt, ks), vt)
     ftx = -fac * vtx
     fty = -fac * vty
     ftz = -fac * vtz
@@ -230,13 +257,14 @@ def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
     ory = oy - on * ny
     orz = oz - on * nz
     wr = math.sqrt(orx * orx + ory * ory + orz * orz)
-    fac = regularised_factor(rolling_threshold(f_adh, p[P_XI]), p[P_ETA_R], wr)
+    kr = zii + zij
+    fac = regularised_factor(rolling_threshold(f_adh, p[P_XI]), implicit_viscosity(p[P_ETA_R], dt, kr), wr)
     rx = -fac * orx
     ry = -fac * ory
     rz = -fac * orz
     p_roll = fac * wr * wr
     wt = abs(on)
-    fac = regularised_factor(twisting_threshold(a, G), p[P_ETA_T], wt)
+    fac = regularised_factor(twisting_threshold(a, G), implicit_viscosity(p[P_ETA_T], dt, kr), wt)
     qx = -fac * on * nx
     qy = -fac * on * ny
     qz = -fac * on * nz

@@ -70,16 +70,18 @@ def _touching(x, radius, i, j, lx, ly):
 #: then proves that the rows of the block buffer do not overlap)
 BLK = 64
 #: rows of the block buffer: inputs (separation 3, velocities 6, spins 6,
-#: radii 2) and the pair's results used by the integrator (NRES, see _add_pair)
-NIN = 17
+#: radii 2, inertia shares 4) and the pair's results used by the integrator
+#: (NRES, see _add_i)
+NIN = 21
 NRES = N_PAIR_RESULTS
 NROW = NIN + NRES
 
 
 @njit(cache=True, inline="always")
-def _gather(buf, k, x, v, w, radius, i, j, lx, ly):
+def _gather(buf, k, x, v, w, radius, S, i, j, lx, ly):
     """Inputs of pair (i, j) into column k of the block buffer; 1 if the two
-    bodies overlap, else 0."""
+    bodies overlap, else 0.  S (N, 2) holds each body's inertia shares
+    (Z/m, Z/I) of the implicit friction update (see :class:`Simulation`)."""
     dx = minimum_image(x[i, 0] - x[j, 0], lx)
     dy = minimum_image(x[i, 1] - x[j, 1], ly)
     dz = x[i, 2] - x[j, 2]
@@ -95,6 +97,10 @@ def _gather(buf, k, x, v, w, radius, i, j, lx, ly):
         buf[(12 + m) * BLK + k] = w[j, m]
     buf[15 * BLK + k] = ri
     buf[16 * BLK + k] = rj
+    buf[17 * BLK + k] = S[i, 0]
+    buf[18 * BLK + k] = S[i, 1]
+    buf[19 * BLK + k] = S[j, 0]
+    buf[20 * BLK + k] = S[j, 1]
     rs = ri + rj
     return 1 if dx * dx + dy * dy + dz * dz < rs * rs else 0
 
@@ -117,7 +123,8 @@ def _pair_block(buf, p):
                              buf[6 * BLK + k], buf[7 * BLK + k], buf[8 * BLK + k],
                              buf[9 * BLK + k], buf[10 * BLK + k], buf[11 * BLK + k],
                              buf[12 * BLK + k], buf[13 * BLK + k], buf[14 * BLK + k],
-                             buf[15 * BLK + k], buf[16 * BLK + k], p)
+                             buf[15 * BLK + k], buf[16 * BLK + k], buf[17 * BLK + k],
+                             buf[18 * BLK + k], buf[19 * BLK + k], buf[20 * BLK + k], p)
         # one store per result, indices literal (a loop over a tuple would not vectorise)
         buf[(NIN + 0) * BLK + k] = r[0]
         buf[(NIN + 1) * BLK + k] = r[1]
@@ -146,19 +153,20 @@ def _pair_block(buf, p):
 
 
 @njit(cache=True, inline="always")
-def _add_i(F, T, D, i, r, k, sm, sk):
+def _add_i(F, T, D, C, i, r, k, sm, sk):
     """Add body i's share of pair k's results r[m * sm + k * sk], m < NRES.
 
     The results (from :func:`granmech.contact.pair_interaction`) are: force on i
     [0:3], torques on i [3:6] and on j [6:9], then the dissipative parts --
     normal damping force on i [9:12], sliding force on i [12:15], sliding
     torques on i [15:18] and on j [18:21], rolling torque on i [21:24] (on j
-    its negative).  D (N, 12) collects them per body: normal damping force
+    its negative).  C (N,) counts the body's contacts.  D (N, 12) collects them per body: normal damping force
     [0:3], sliding force [3:6], sliding torque [6:9], rolling torque [9:12].
     The twisting torque is not stored: the normal force is central, so the
     torque is the sum of the sliding, rolling and twisting torques, and the
     twisting torque of a body is T - D[6:9] - D[9:12] (:func:`_body_powers`).
     With the ledger off D is (N, 0) and is left alone."""
+    C[i] += 1.0
     for m in range(3):
         F[i, m] += r[m * sm + k * sk]
         T[i, m] += r[(3 + m) * sm + k * sk]
@@ -172,8 +180,9 @@ def _add_i(F, T, D, i, r, k, sm, sk):
 
 
 @njit(cache=True, inline="always")
-def _add_j(F, T, D, j, r, k, sm, sk):
+def _add_j(F, T, D, C, j, r, k, sm, sk):
     """Add the partner j's share of a pair's results (see :func:`_add_i`)."""
+    C[j] += 1.0
     for m in range(3):
         F[j, m] -= r[m * sm + k * sk]
         T[j, m] += r[(6 + m) * sm + k * sk]
@@ -187,32 +196,32 @@ def _add_j(F, T, D, j, r, k, sm, sk):
 
 
 @njit(cache=True, inline="always")
-def _flush(buf, bi, bj, nb, p, F, T, D):
+def _flush(buf, bi, bj, nb, p, F, T, D, C):
     """Evaluate the block and add its first nb pairs (bi[k], bj[k]) to both bodies."""
     _pair_block(buf, p)
     res = buf[NIN * BLK:]
     for k in range(nb):
-        _add_i(F, T, D, bi[k], res, k, BLK, 1)
-        _add_j(F, T, D, bj[k], res, k, BLK, 1)
+        _add_i(F, T, D, C, bi[k], res, k, BLK, 1)
+        _add_j(F, T, D, C, bj[k], res, k, BLK, 1)
 
 
 @njit(cache=True, inline="always")
-def _push(buf, bi, bj, nb, x, v, w, radius, i, j, lx, ly, p, F, T, D):
+def _push(buf, bi, bj, nb, x, v, w, radius, S, i, j, lx, ly, p, F, T, D, C):
     """Gather pair (i, j) into column nb of the block; the new fill: nb + 1 if
     the bodies overlap, else nb (the column is overwritten next, no branch).
     A full block is evaluated and added (fill 0)."""
-    t = _gather(buf, nb, x, v, w, radius, i, j, lx, ly)
+    t = _gather(buf, nb, x, v, w, radius, S, i, j, lx, ly)
     bi[nb] = i
     bj[nb] = j
     nb += t
     if nb == BLK:
-        _flush(buf, bi, bj, nb, p, F, T, D)
+        _flush(buf, bi, bj, nb, p, F, T, D, C)
         return 0
     return nb
 
 
 @njit(cache=True, inline="always")
-def _pairs_in_blocks(x, v, w, radius, pi, pj, k0, k1, lx, ly, p, F, T, D, buf, bi, bj):
+def _pairs_in_blocks(x, v, w, radius, S, pi, pj, k0, k1, lx, ly, p, F, T, D, C, buf, bi, bj):
     """Add the pairs (pi[k], pj[k]), k0 <= k < k1, that overlap to both bodies.
 
     Every pair is gathered into the next free column of the block buffer,
@@ -221,14 +230,14 @@ def _pairs_in_blocks(x, v, w, radius, pi, pj, k0, k1, lx, ly, p, F, T, D, buf, b
     of BLK overlapping pairs are evaluated in SIMD lanes and added in order."""
     nb = 0
     for k in range(k0, k1):
-        nb = _push(buf, bi, bj, nb, x, v, w, radius, pi[k], pj[k], lx, ly, p, F, T, D)
+        nb = _push(buf, bi, bj, nb, x, v, w, radius, S, pi[k], pj[k], lx, ly, p, F, T, D, C)
     if nb > 0:
-        _flush(buf, bi, bj, nb, p, F, T, D)
+        _flush(buf, bi, bj, nb, p, F, T, D, C)
 
 
 @njit(cache=True, inline="always")
-def _one_side_in_blocks(x, v, w, radius, pi, pj, order, q0, q1, j_side, lx, ly, p, F, T, D,
-                        buf, bi):
+def _one_side_in_blocks(x, v, w, radius, S, pi, pj, order, q0, q1, j_side, lx, ly, p, F, T, D,
+                        C, buf, bi):
     """Add one body's share of the cross-range pairs that overlap: pairs
     k = q (i's share) or k = order[q] (j's share, ``j_side``), q0 <= q < q1,
     each evaluated as (pi[k], pj[k]) -- the same inputs from either side, so
@@ -238,7 +247,7 @@ def _one_side_in_blocks(x, v, w, radius, pi, pj, order, q0, q1, j_side, lx, ly, 
         k = order[q] if j_side else q
         i = pi[k]
         j = pj[k]
-        t = _gather(buf, nb, x, v, w, radius, i, j, lx, ly)
+        t = _gather(buf, nb, x, v, w, radius, S, i, j, lx, ly)
         bi[nb] = j if j_side else i
         nb += t
         if nb == BLK or (q == q1 - 1 and nb > 0):
@@ -246,21 +255,22 @@ def _one_side_in_blocks(x, v, w, radius, pi, pj, order, q0, q1, j_side, lx, ly, 
             res = buf[NIN * BLK:]
             for kk in range(nb):
                 if j_side:
-                    _add_j(F, T, D, bi[kk], res, kk, BLK, 1)
+                    _add_j(F, T, D, C, bi[kk], res, kk, BLK, 1)
                 else:
-                    _add_i(F, T, D, bi[kk], res, kk, BLK, 1)
+                    _add_i(F, T, D, C, bi[kk], res, kk, BLK, 1)
             nb = 0
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D):
-    """Forces F, torques T [N, N m] and dissipative parts D of all small-small pairs.
+def compute_forces(x, v, w, radius, S, lists, lx, ly, p, F, T, D, C):
+    """Forces F, torques T [N, N m], dissipative parts D and contact counts C of
+    all small-small pairs (S: the inertia shares, see :func:`_gather`).
 
     ``lists`` is :meth:`granmech.neighbors.NeighborList.kernel_lists`.  The
     listed pairs that overlap are evaluated BLK at a time in SIMD lanes.
 
     One parallel region over the body ranges: each range zeroes its bodies'
-    F, T and D (here rather than in the kick pass after their last use: the
+    F, T, D and C (here rather than in the kick pass after their last use: the
     kick then only reads them, and their lines are written back once per
     step instead of twice -- with the ledger 1-5 % faster, interleaved),
     adds the pairs inside it to both bodies, then i's share of the
@@ -277,20 +287,20 @@ def compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D):
         lo = c * n // nchunks
         hi = (c + 1) * n // nchunks
         for i in range(lo, hi):
-            _zero_body(F, T, D, i)
+            _zero_body(F, T, D, C, i)
         buf = np.zeros(NROW * BLK)
         bi = np.empty(BLK, np.int32)
         bj = np.empty(BLK, np.int32)
-        _pairs_in_blocks(x, v, w, radius, own_i, own_j, own_start[c], own_start[c + 1],
-                         lx, ly, p, F, T, D, buf, bi, bj)
-        _one_side_in_blocks(x, v, w, radius, cross_i, cross_j, cross_by_j, cross_i_start[c],
-                            cross_i_start[c + 1], False, lx, ly, p, F, T, D, buf, bi)
-        _one_side_in_blocks(x, v, w, radius, cross_i, cross_j, cross_by_j, cross_j_start[c],
-                            cross_j_start[c + 1], True, lx, ly, p, F, T, D, buf, bi)
+        _pairs_in_blocks(x, v, w, radius, S, own_i, own_j, own_start[c], own_start[c + 1],
+                         lx, ly, p, F, T, D, C, buf, bi, bj)
+        _one_side_in_blocks(x, v, w, radius, S, cross_i, cross_j, cross_by_j, cross_i_start[c],
+                            cross_i_start[c + 1], False, lx, ly, p, F, T, D, C, buf, bi)
+        _one_side_in_blocks(x, v, w, radius, S, cross_i, cross_j, cross_by_j, cross_j_start[c],
+                            cross_j_start[c + 1], True, lx, ly, p, F, T, D, C, buf, bi)
 
 
 @njit(cache=True, error_model="numpy")
-def add_large_forces(x, v, w, radius, large_ids, large_start, large_index, lx, ly, p, F, T, D):
+def add_large_forces(x, v, w, radius, S, large_ids, large_start, large_index, lx, ly, p, F, T, D, C):
     """Add the pairs of the large bodies (serial, fixed order)."""
     buf = np.zeros(NROW * BLK)
     bi = np.empty(BLK, np.int32)
@@ -299,9 +309,9 @@ def add_large_forces(x, v, w, radius, large_ids, large_start, large_index, lx, l
     for b in range(large_ids.shape[0]):
         i = large_ids[b]
         for q in range(large_start[b], large_start[b + 1]):
-            nb = _push(buf, bi, bj, nb, x, v, w, radius, i, large_index[q], lx, ly, p, F, T, D)
+            nb = _push(buf, bi, bj, nb, x, v, w, radius, S, i, large_index[q], lx, ly, p, F, T, D, C)
     if nb > 0:
-        _flush(buf, bi, bj, nb, p, F, T, D)
+        _flush(buf, bi, bj, nb, p, F, T, D, C)
 
 
 @njit(cache=True, inline="always")
@@ -323,8 +333,9 @@ def _wrap_axis(x, image, i, k, L):
 
 
 @njit(cache=True, inline="always")
-def _zero_body(F, T, D, i):
-    """F, T and D of body i set to zero."""
+def _zero_body(F, T, D, C, i):
+    """F, T, D and C of body i set to zero."""
+    C[i] = 0.0
     for m in range(3):
         F[i, m] = 0.0
         T[i, m] = 0.0
@@ -401,6 +412,16 @@ def _kick_drift(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, li
 
 
 @njit(cache=True, inline="always")
+def _inertia_shares(S, C, inv_m, inv_I, i):
+    """Body i's inertia shares Z/m [1/kg], Z/I [1/(kg m^2)] from its contact
+    count Z = C[i] (at least 1), for the implicit friction update of the next
+    force evaluation (:func:`granmech.contact.implicit_viscosity`)."""
+    z = C[i] if C[i] > 1.0 else 1.0
+    S[i, 0] = z * inv_m[i]
+    S[i, 1] = z * inv_I[i]
+
+
+@njit(cache=True, inline="always")
 def _body_powers(D, T, i, v0, v1, v2, w0, w1, w2):
     """Power [W] of body i's dissipative forces per channel at velocity v, spin w:
     (normal, sliding, rolling, twisting), each -D . (v or w); the twisting
@@ -414,11 +435,13 @@ def _body_powers(D, T, i, v0, v1, v2, w0, w1, w2):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, small, dmax, bad,
-          acc, then_drift):
+def _kick(x, v, w, F, T, D, C, S, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, small, dmax,
+          bad, acc, then_drift):
     """Second half kick; the power of every dissipation channel at the new
-    velocities; with ``then_drift`` also the next step's first half kick and
-    drift (one pass over the bodies instead of two: same arithmetic).
+    velocities; the inertia shares S of the next force evaluation from the
+    contact counts C (:func:`_inertia_shares`); with ``then_drift`` also the
+    next step's first half kick and drift (one pass over the bodies instead
+    of two: same arithmetic).
 
     With velocity Verlet the kinetic energy changes over the kicks that use
     the forces of step n+1 (from v_{n+1/2} to v_{n+3/2}) by exactly
@@ -448,6 +471,7 @@ def _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, sm
             # The arithmetic is that of _half_kick, term for term.
             im = inv_m[i]
             ii = inv_I[i]
+            _inertia_shares(S, C, inv_m, inv_I, i)
             g = h * gz if im > 0.0 else 0.0
             dv0 = h * F[i, 0] * im
             dv1 = h * F[i, 1] * im
@@ -545,17 +569,17 @@ def _large_displacement(x, large_ids, large_x_ref, lx, ly):
 
 
 @njit(cache=True, error_model="numpy")
-def _force_kick(x, v, w, F, T, D, inv_m, inv_I, radius, dt, gz, lx, ly, p, lists,
+def _force_kick(x, v, w, F, T, D, C, S, inv_m, inv_I, radius, dt, gz, lx, ly, p, lists,
                 large_ids, large_start, large_index, work, acc, bad, image, x_ref, lim2, small,
                 dmax, then_drift):
     """Second half of a step: forces at the new positions, half kick, work per
     channel; with ``then_drift`` also the next step's kick and drift.
 
     Returns True when a velocity became non-finite."""
-    compute_forces(x, v, w, radius, lists, lx, ly, p, F, T, D)
-    add_large_forces(x, v, w, radius, large_ids, large_start, large_index, lx, ly, p, F, T, D)
-    _kick(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, small, dmax, bad,
-          acc, then_drift)
+    compute_forces(x, v, w, radius, S, lists, lx, ly, p, F, T, D, C)
+    add_large_forces(x, v, w, radius, S, large_ids, large_start, large_index, lx, ly, p, F, T, D, C)
+    _kick(x, v, w, F, T, D, C, S, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, small, dmax,
+          bad, acc, then_drift)
     for k in range(work.shape[0]):
         tot = 0.0
         for c in range(acc.shape[0]):
@@ -585,7 +609,7 @@ def _must_rebuild(x, dmax, large_ids, large_x_ref, lx, ly, skin_large, d_small_a
 
 
 @njit(cache=True, error_model="numpy")
-def advance(nsteps, x, v, w, F, T, D, inv_m, inv_I, radius, small, image, dt, gz, lx, ly, p,
+def advance(nsteps, x, v, w, F, T, D, C, S, inv_m, inv_I, radius, small, image, dt, gz, lx, ly, p,
             lists, x_ref, lim2, large_ids, large_start, large_index, large_x_ref, skin_large,
             d_small_at_large_build, work, acc, dmax, bad):
     """Run up to ``nsteps`` velocity-Verlet steps; stop when a list must be rebuilt.
@@ -613,7 +637,7 @@ def advance(nsteps, x, v, w, F, T, D, inv_m, inv_I, radius, small, image, dt, gz
         if status != DONE:
             return s, status
         last = s == nsteps - 1
-        if _force_kick(x, v, w, F, T, D, inv_m, inv_I, radius, dt, gz, lx, ly, p, lists,
+        if _force_kick(x, v, w, F, T, D, C, S, inv_m, inv_I, radius, dt, gz, lx, ly, p, lists,
                        large_ids, large_start, large_index, work, acc, bad, image, x_ref, lim2,
                        small, dmax, not last):
             return s + 1, NONFINITE
@@ -739,7 +763,7 @@ class Simulation:
         if not (0 < self.quiet_skin <= self.skin):
             raise ParameterError(f"quiet_skin must lie in (0, skin] = (0, {self.skin:.3g}] m, "
                                  f"got {quiet_skin!r} m")
-        self.params = material.kernel_params()
+        self.params = material.kernel_params(self.dt)
         self.inv_m = 1.0 / state.mass
         self.inv_I = 1.0 / state.inertia
         if held is not None:
@@ -762,6 +786,10 @@ class Simulation:
         #: the list builds (the rest of a run is Python between compiled calls)
         self.seconds = {"stepping": 0.0, "lists": 0.0}
         self.D = np.zeros((state.n, N_LEDGER if self.ledger else 0))
+        #: contacts of every body at the last force evaluation, and the inertia
+        #: shares (Z/m, Z/I) that the next one uses in the implicit friction update
+        self.C = np.zeros(state.n)
+        self.S = np.zeros((state.n, 2))
         self._acc = np.zeros((NCHUNKS, N_CHANNELS))
         self._dmax = np.zeros((NCHUNKS, 2))
         self._bad = np.zeros(NCHUNKS, np.int64)
@@ -770,6 +798,7 @@ class Simulation:
         if _initialise:
             self.state.wrap()
             self.rebuild()
+            self._shares_from_contacts()
             self.compute_forces()
             # the first half kick (v_0 -> v_1/2) uses these forces: book its work
             self.work[:] = self._ahead()
@@ -791,9 +820,12 @@ class Simulation:
         before per-body skins existed have none: skin/2 for all, as those runs
         had), so that they hold the same pairs in the same order; the forces
         and the work are the stored ones, and the build counters are restored
-        (they decide when the bodies are next reordered)."""
+        (they decide when the bodies are next reordered).  The contact counts
+        of the implicit friction update are those of the current positions,
+        as the interrupted run had them."""
         sim = cls(state, material, dt=dt, _initialise=False, **kwargs)
         sim.nlist.replay(x_ref, x_large_build, state.radius, builds, large_builds, half_skin)
+        sim._shares_from_contacts()
         sim._d_small_at_large_build = float(d_small_at_large_build)
         sim.F[...] = F
         sim.T[...] = T
@@ -831,7 +863,7 @@ class Simulation:
             arr = getattr(self.state, name)
             arr[...] = arr[perm]
         # x_ref too: the next build compares the positions with it (quiet_skin)
-        for arr in (self.F, self.T, self.D, self.inv_m, self.inv_I, self.nlist.x_ref):
+        for arr in (self.F, self.T, self.D, self.C, self.S, self.inv_m, self.inv_I, self.nlist.x_ref):
             arr[...] = arr[perm]
         self.nlist.set_radii(self.state.radius)
 
@@ -844,13 +876,21 @@ class Simulation:
         self._d_small_at_large_build = float(np.sqrt(np.einsum("ij,ij->i", d, d).max(initial=0.0)))
         nl._build_large(self.state.x, self.state.radius)
 
+    def _shares_from_contacts(self) -> None:
+        """Contact counts C of the current positions and the inertia shares S from them
+        (the same counts and arithmetic as the force loop and the kick pass)."""
+        self.C[:] = self.contact_counts()
+        z = np.maximum(self.C, 1.0)
+        self.S[:, 0] = z * self.inv_m
+        self.S[:, 1] = z * self.inv_I
+
     def compute_forces(self) -> None:
         """Forces and torques at the current state (no time advance)."""
         s, nl, b = self.state, self.nlist, self.state.box
-        compute_forces(s.x, s.v, s.omega, s.radius, nl.kernel_lists(), b.lx, b.ly, self.params,
-                       self.F, self.T, self.D)
-        add_large_forces(s.x, s.v, s.omega, s.radius, nl.large_ids, nl.large_start, nl.large_index,
-                         b.lx, b.ly, self.params, self.F, self.T, self.D)
+        compute_forces(s.x, s.v, s.omega, s.radius, self.S, nl.kernel_lists(), b.lx, b.ly,
+                       self.params, self.F, self.T, self.D, self.C)
+        add_large_forces(s.x, s.v, s.omega, s.radius, self.S, nl.large_ids, nl.large_start,
+                         nl.large_index, b.lx, b.ly, self.params, self.F, self.T, self.D, self.C)
 
     # ------------------------------------------------------------------ stepping
     def run(self, nsteps: int) -> None:
@@ -865,7 +905,8 @@ class Simulation:
         while left > 0:
             large_ref = getattr(nl, "large_x_ref", _NO_LARGE)
             t0 = clock()
-            done, status = advance(left, s.x, s.v, s.omega, self.F, self.T, self.D, self.inv_m,
+            done, status = advance(left, s.x, s.v, s.omega, self.F, self.T, self.D, self.C, self.S,
+                                   self.inv_m,
                                    self.inv_I, s.radius, nl.small, s.image, self.dt, self.gravity,
                                    b.lx, b.ly, self.params, nl.kernel_lists(), nl.x_ref, nl.lim2,
                                    nl.large_ids, nl.large_start, nl.large_index, large_ref, self.skin_large, self._d_small_at_large_build,
@@ -890,7 +931,8 @@ class Simulation:
                     self._rebuild_large()
                 t2 = clock()
                 self.seconds["lists"] += t2 - t1
-                bad = _force_kick(s.x, s.v, s.omega, self.F, self.T, self.D, self.inv_m, self.inv_I,
+                bad = _force_kick(s.x, s.v, s.omega, self.F, self.T, self.D, self.C, self.S,
+                                  self.inv_m, self.inv_I,
                                   s.radius, self.dt, self.gravity, b.lx, b.ly, self.params,
                                   nl.kernel_lists(), nl.large_ids, nl.large_start, nl.large_index,
                                   self.work, self._acc, self._bad, s.image, nl.x_ref, nl.lim2,
@@ -904,8 +946,7 @@ class Simulation:
             if status == NONFINITE:
                 raise SimulationError(
                     f"non-finite velocity at step {s.step} (t = {s.time:.4g} s): the run is unstable. "
-                    f"Reduce dt (now {self.dt:.3g} s) or the friction viscosities eta_slide/eta_roll/"
-                    f"eta_twist; check the initial state for overlapping bodies")
+                    f"Reduce dt (now {self.dt:.3g} s); check the initial state for overlapping bodies")
 
     # ------------------------------------------------------------------- energy
     def potential_energy(self) -> tuple[float, float]:
@@ -971,8 +1012,7 @@ class Simulation:
         if not math.isfinite(e["total"]) or abs(drift) > tolerance * scale:
             raise SimulationError(
                 f"energy runaway at t = {self.state.time:.4g} s: total energy drifted by {drift:.3g} J "
-                f"(> {tolerance:g} x {scale:.3g} J). Reduce dt (now {self.dt:.3g} s) or the friction "
-                f"viscosities")
+                f"(> {tolerance:g} x {scale:.3g} J). Reduce dt (now {self.dt:.3g} s)")
         return e
 
 

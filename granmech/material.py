@@ -5,20 +5,16 @@ The defaults are those of Ringl, Bringa & Urbassek, Phys. Rev. E 86, 061313
 Everything is SI. A :class:`Material` holds no arrays; the compiled kernels get
 its numbers through :meth:`Material.kernel_params`.
 
-Friction regularisation (SPEC §2.5).  The three friction laws of the paper have
-a constant magnitude (sliding force, rolling and twisting torque).  Below a
-crossover the law is made viscous, magnitude = min(threshold, eta * |rate|),
-with ``eta_slide`` in kg/s and ``eta_roll``, ``eta_twist`` in N·m·s.  These are
-physical parameters: changing the time step does not change the friction law.
-Stability is a property of the grain (SPEC §2.5): with Z contacts the
-explicit viscous rotation laws are stable while Z * eta*dt/m_eff < 2, i.e.
-eta*dt/m_eff < 1/6 for the 12 contacts of a compacted (FCC) grain; measured on
-an FCC cluster at the default dt: rotation 0.16 stable, 0.18 chatters (sign flip
-every step, growing), sliding 0.25 and 0.30 stable, 0.40 not, and the pair
-(sliding 0.25, rotation 0.16) stable while (0.30, 0.166) chatters.  The
-defaults give eta*dt/m_eff = 0.225 (sliding) and 0.125 (rolling, twisting) at
-the default dt = 0.118 ns; :func:`granmech.timestep.check_timestep` refuses a
-combination above :data:`ETA_DT_LIMIT_SLIDE` or :data:`ETA_DT_LIMIT_ROT`.
+Friction regularisation (docs/physics.md).  The three friction laws of the
+paper have a constant magnitude (sliding force, rolling and twisting torque).
+Below a crossover rate the law is made viscous, magnitude = min(threshold,
+eta * |rate|), with ``eta_slide`` in kg/s and ``eta_roll``, ``eta_twist`` in
+N·m·s.  The crossover rates at delta_equ -- ``v_slide_star`` [m/s],
+``omega_roll_star``, ``omega_twist_star`` [rad/s] -- are the same parameters
+seen from the other side (eta = threshold at delta_equ / crossover) and can be
+given instead of the etas (:meth:`Material.replace`).  These are physical
+parameters: the time step does not change the law, and the integrator's
+implicit friction update is stable at any eta.
 """
 
 from __future__ import annotations
@@ -29,14 +25,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Largest eta*dt/m_eff accepted for the sliding law (measured stable with
-#: 12 contacts together with the rotation laws at their limit).
-ETA_DT_LIMIT_SLIDE = 0.25
-#: Largest eta*dt/m_eff accepted for the rolling and twisting laws (< 2/12:
-#: stability of the explicit viscous laws on a grain with 12 contacts).
-ETA_DT_LIMIT_ROT = 0.16
-#: the limit per law
-ETA_DT_LIMITS = {"sliding": ETA_DT_LIMIT_SLIDE, "rolling": ETA_DT_LIMIT_ROT, "twisting": ETA_DT_LIMIT_ROT}
+#: the crossover rates at delta_equ that may be given instead of the viscosities:
+#: name -> (unit, the viscosity it sets)
+CROSSOVERS = {"v_slide_star": ("m/s", "eta_slide"), "omega_roll_star": ("rad/s", "eta_roll"),
+              "omega_twist_star": ("rad/s", "eta_twist")}
 
 
 class ParameterError(ValueError):
@@ -108,12 +100,51 @@ class Material:
             object.__setattr__(self, f.name, v)
 
     def replace(self, **changes) -> "Material":
-        """A copy with some fields changed (validated again)."""
-        unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
+        """A copy with some fields changed (validated again).
+
+        A crossover rate at delta_equ (``v_slide_star`` [m/s], ``omega_roll_star``,
+        ``omega_twist_star`` [rad/s], > 0) sets its viscosity: eta = threshold at
+        delta_equ / rate, the threshold taken with the other changes applied."""
+        unknown = set(changes) - {f.name for f in dataclasses.fields(self)} - set(CROSSOVERS)
         if unknown:
             raise ParameterError(f"unknown material parameter(s): {', '.join(sorted(unknown))}; "
-                                 f"known: {', '.join(self.UNITS)}")
-        return dataclasses.replace(self, **changes)
+                                 f"known: {', '.join([*self.UNITS, *CROSSOVERS])}")
+        stars = {k: changes.pop(k) for k in list(changes) if k in CROSSOVERS}
+        for k, v in stars.items():
+            unit, eta = CROSSOVERS[k]
+            if eta in changes:
+                raise ParameterError(f"give {k} [{unit}] or {eta} [{self.UNITS[eta]}], not both")
+            rate = _positive(k, v, unit)
+            changes[eta] = 1.0   # placeholder, replaced below once the threshold is known
+            stars[k] = rate
+        out = dataclasses.replace(self, **changes)
+        if not stars:
+            return out
+        thresholds = out.friction_thresholds()
+        etas = {CROSSOVERS[k][1]: thresholds[CROSSOVERS[k][1]] / rate for k, rate in stars.items()}
+        return dataclasses.replace(out, **etas)
+
+    def friction_thresholds(self) -> dict:
+        """The saturated friction laws of two grains at delta_equ, keyed by their
+        viscosity: sliding force [N], rolling and twisting torque [N m]."""
+        d = self.delta_equ()
+        return {"eta_slide": self.sliding_force(d), "eta_roll": self.rolling_torque(),
+                "eta_twist": self.twisting_torque(d)}
+
+    @property
+    def v_slide_star(self) -> float:
+        """Sliding speed at which the viscous branch meets the threshold at delta_equ [m/s]."""
+        return self.crossover_rates()["sliding_m_per_s"]
+
+    @property
+    def omega_roll_star(self) -> float:
+        """Rolling rate at which the viscous branch meets the threshold [rad/s]."""
+        return self.crossover_rates()["rolling_rad_per_s"]
+
+    @property
+    def omega_twist_star(self) -> float:
+        """Twisting rate at which the viscous branch meets the threshold at delta_equ [rad/s]."""
+        return self.crossover_rates()["twisting_rad_per_s"]
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -251,7 +282,8 @@ class Material:
         return ii * ij / (ii + ij)
 
     def eta_dt_ratios(self, dt: float) -> dict:
-        """eta*dt/m_eff of each regularised law for two grains (SPEC §2.5)."""
+        """eta*dt/m_eff of each regularised law for two grains: the viscous decay of
+        their relative motion per step (the implicit update divides it by 1 + this)."""
         ms = self.friction_mass_sliding()
         mi = self.friction_inertia()
         return {"sliding": self.eta_slide * dt / ms,
@@ -272,14 +304,16 @@ class Material:
         }
 
     # ------------------------------------------------------- kernel interface
-    def kernel_params(self) -> np.ndarray:
+    def kernel_params(self, dt: float = 0.0) -> np.ndarray:
         """The numbers the compiled pair law needs, packed in a float64 array.
 
         Order (see :mod:`granmech.contact`): M, G, gamma, xi, A, eta_slide,
-        eta_roll, eta_twist.
+        eta_roll, eta_twist, dt (the time step [s] of the implicit friction
+        update; 0 = the continuous laws).
         """
         return np.array([self.reduced_modulus, self.shear_modulus, self.gamma, self.xi,
-                         self.A, self.eta_slide, self.eta_roll, self.eta_twist], dtype=np.float64)
+                         self.A, self.eta_slide, self.eta_roll, self.eta_twist, float(dt)],
+                        dtype=np.float64)
 
     def derived(self, dt: float | None = None) -> dict:
         """Every derived quantity for two grains (SI), as printed by ``granmech materials``."""
@@ -308,6 +342,7 @@ class Material:
             "dt_default": default_timestep(self),
         }
         out.update({f"crossover_{k}": v for k, v in self.crossover_rates().items()})
+        out.update({k: getattr(self, k) for k in CROSSOVERS})
         dt_eval = out["dt_default"] if dt is None else dt
         out.update({f"eta_dt_over_meff_{k}": v for k, v in self.eta_dt_ratios(dt_eval).items()})
         return out

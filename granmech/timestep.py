@@ -9,9 +9,8 @@ Two time scales bound the step of the explicit integrator:
 The default step is ``t_c(v_max) / STEPS_PER_COLLISION`` (0.105 ns for silica
 at 30 m/s), never more than ``T_equ / 50``.  A step above ``t_c/5`` or
 ``T_equ/10`` is refused; above ``t_c/15`` a warning is given.  The friction
-regularisation is checked too: ``eta * dt / m_eff`` above the limits of
-:data:`granmech.material.ETA_DT_LIMITS` (0.25 sliding, 0.16 rolling and
-twisting) is refused (SPEC §2.5).
+laws set no limit: their update is implicit and stable at any viscosity
+(:func:`granmech.contact.implicit_viscosity`); the report gives eta*dt/m_eff.
 """
 
 from __future__ import annotations
@@ -19,7 +18,7 @@ from __future__ import annotations
 import math
 import warnings
 
-from .material import ETA_DT_LIMITS, Material, ParameterError
+from .material import Material, ParameterError
 
 #: Steps per Hertz collision at v_max in the default time step.
 STEPS_PER_COLLISION = 20
@@ -49,7 +48,7 @@ def default_timestep(mat: Material, v_max: float = V_MAX_DEFAULT) -> float:
 
 
 def check_timestep(mat: Material, dt: float, v_max: float = V_MAX_DEFAULT) -> dict:
-    """Validate Δt [s] against the contact time scales and the friction regularisation.
+    """Validate Δt [s] against the contact time scales.
 
     Returns a report (the time scales, dt per scale, eta*dt/m_eff per law).
     Raises :class:`ParameterError` with a message saying what to change when
@@ -69,15 +68,6 @@ def check_timestep(mat: Material, dt: float, v_max: float = V_MAX_DEFAULT) -> di
             f"dt = {dt:.3g} s is unstable: the oscillation period of a contact at delta_equ is "
             f"{teq:.3g} s, and dt must be at most T_equ/10 = {teq / 10:.3g} s")
     ratios = mat.eta_dt_ratios(dt)
-    for law, r in ratios.items():
-        limit = ETA_DT_LIMITS[law]
-        if r > limit:
-            name = {"sliding": "eta_slide [kg/s]", "rolling": "eta_roll [N*m*s]",
-                    "twisting": "eta_twist [N*m*s]"}[law]
-            raise ParameterError(
-                f"the {law} friction regularisation is unstable at dt = {dt:.3g} s: "
-                f"eta*dt/m_eff = {r:.3f} > {limit} (SPEC §2.5: grains with 12 contacts "
-                f"chatter above it). Reduce dt or {name} by a factor {r / limit:.2f} or more")
     if dt > tc / WARN_STEPS_PER_COLLISION:
         warnings.warn(f"dt = {dt:.3g} s resolves a {v_max:g} m/s Hertz collision ({tc:.3g} s) "
                       f"with only {tc / dt:.1f} steps; {STEPS_PER_COLLISION} are recommended",
@@ -94,7 +84,7 @@ def format_report(rep: dict) -> str:
         f"({rep['steps_per_collision']:.1f} steps)",
         f"  contact oscillation period at delta_equ: {rep['contact_period_equ']:.4g} s "
         f"({rep['steps_per_period_equ']:.1f} steps)",
-        "  eta*dt/m_eff: sliding {:.3f} (limit {}), rolling {:.3f}, twisting {:.3f} (limit {})".format(
-            rep["eta_dt_over_meff_sliding"], ETA_DT_LIMITS["sliding"], rep["eta_dt_over_meff_rolling"],
-            rep["eta_dt_over_meff_twisting"], ETA_DT_LIMITS["rolling"]),
+        "  eta*dt/m_eff of two grains (implicit friction update): sliding {:.3g}, rolling {:.3g}, "
+        "twisting {:.3g}".format(rep["eta_dt_over_meff_sliding"], rep["eta_dt_over_meff_rolling"],
+                                 rep["eta_dt_over_meff_twisting"]),
     ])

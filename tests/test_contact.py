@@ -25,11 +25,14 @@ FADH = f_adh(RR)
 DE = delta_equ(RR)
 
 
-def call(xi, xj, vi, vj, wi, wj, ri=R0, rj=R0, p=P):
-    """pair_interaction with vector arguments; returns (F_i, tau_i, tau_j, powers)."""
+def call(xi, xj, vi, vj, wi, wj, ri=R0, rj=R0, p=P, shares=(0.0, 0.0, 0.0, 0.0)):
+    """pair_interaction with vector arguments; returns (F_i, tau_i, tau_j, powers).
+    ``shares``: the inertia shares (Z/m, Z/I of i, then of j) of the implicit friction
+    update; they act only when p holds a time step (the default P: dt = 0, the continuous law)."""
     d = np.asarray(xi, float) - np.asarray(xj, float)
     r = contact.pair_interaction(d[0], d[1], d[2], *map(float, vi), *map(float, vj),
-                                 *map(float, wi), *map(float, wj), float(ri), float(rj), p)
+                                 *map(float, wi), *map(float, wj), float(ri), float(rj),
+                                 *map(float, shares), p)
     r = np.array(r)
     return r[0:3], r[3:6], r[6:9], r[9:13]
 

@@ -54,19 +54,27 @@ def _packing(seed: int) -> State:
 
 def _reference(st: State, p: np.ndarray):
     """F, T, D by brute force, in the layout of the integrator (see _add_i),
-    with the twisting torques as D[:, 12:15] (which the integrator does not store)."""
+    with the twisting torques as D[:, 12:15] (which the integrator does not store),
+    and the contact count of every body.  The inertia shares of the implicit
+    friction update are Z/m and Z/I with Z = max(contacts, 1) (docs/physics.md)."""
     n = st.n
     F = np.zeros((n, 3))
     T = np.zeros((n, 3))
     D = np.zeros((n, 15))
     pairs = brute_force_pairs(st.x, st.radius, st.box, 0.0)
+    Z = np.zeros(n)
+    for i, j in pairs:
+        Z[i] += 1
+        Z[j] += 1
+    zm = np.maximum(Z, 1) / st.mass
+    zi = np.maximum(Z, 1) / st.inertia
     lx, ly = st.box.lx, st.box.ly
     for i, j in pairs:
         d = st.x[i] - st.x[j]
         d[0] -= lx * np.round(d[0] / lx)
         d[1] -= ly * np.round(d[1] / ly)
         r = pair_interaction(d[0], d[1], d[2], *st.v[i], *st.v[j], *st.omega[i], *st.omega[j],
-                             st.radius[i], st.radius[j], p)
+                             st.radius[i], st.radius[j], zm[i], zi[i], zm[j], zi[j], p)
         r = np.array(r)
         F[i] += r[0:3]
         F[j] -= r[0:3]
@@ -82,7 +90,7 @@ def _reference(st: State, p: np.ndarray):
         D[j, 9:12] -= r[25:28]
         D[i, 12:15] += r[28:31]
         D[j, 12:15] -= r[28:31]
-    return F, T, D, len(pairs)
+    return F, T, D, len(pairs), Z
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -91,8 +99,10 @@ def test_force_loop_equals_pairwise_sum(seed):
     sim = Simulation(st, MAT)   # builds the lists (and reorders the bodies) and computes forces
     nl = sim.nlist
     assert nl.n_cross > 50 and len(nl.large_ids) == 1      # every path of the loop is used
-    F, T, D, npairs = _reference(sim.state, sim.params)
+    F, T, D, npairs, Z = _reference(sim.state, sim.params)
     assert npairs > st.n                                    # a connected packing
+    assert sim.params[-1] == sim.dt > 0                     # the implicit friction update is on
+    assert np.array_equal(sim.C, Z)
     touching_large = int(np.sum(sim.contact_counts()[sim.state.types == PROJECTILE]))
     assert touching_large >= 1
     for got, want in ((sim.F, F), (sim.T, T), (sim.D, D[:, :12])):

@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 from conftest import (approx, R0, angular_momentum, delta_equ, fcc_cluster, hertz_time, jittered_cubic_cluster,
-                      kinetic_energy, reduced_modulus, reduced_radius, sphere_mass)
+                      kinetic_energy, reduced_modulus, reduced_radius, shear_modulus, sphere_mass)
 from granmech.integrator import LIST_LEAD, SKIN_R, Simulation, SimulationError
 from granmech.neighbors import brute_force_pairs
-from granmech.material import ETA_DT_LIMITS, Material, ParameterError
+from granmech.material import Material, ParameterError
 from granmech.state import Box, State
 from granmech.timestep import check_timestep, default_timestep
 
@@ -219,22 +219,35 @@ def test_restore_from_a_checkpoint_with_15_ledger_components():
 
 def test_quiet_skins_change_no_force(monkeypatch):
     """With the bodies kept in one order (no reordering after the first build),
-    the run with per-body skins is bit for bit the one-skin run, although its
-    lists are rebuilt at other steps: the touching pairs enter the force loop
-    in the same order."""
+    the run with per-body skins is the one-skin run to round-off, although its
+    lists are rebuilt at other steps.  Not bit for bit: lists built at other
+    steps (from other cells, other lead positions) may hold a body's touching
+    pairs in another order, and the force sums then round differently (here the
+    first difference, 4e-22 m, appears after ~1000 steps)."""
     import granmech.integrator as integrator
     monkeypatch.setattr(integrator, "SORT_EVERY", 10**9)
+    build_steps = []
+    rebuild = Simulation.rebuild
+
+    def recording(self, uniform=False):
+        build_steps.append(self.state.step)
+        rebuild(self, uniform)
+
+    monkeypatch.setattr(Simulation, "rebuild", recording)
     runs = []
     for quiet in (None, SKIN_R * R0):
         st = _impact_on_fcc_block()
+        build_steps.clear()
         sim = Simulation(st, MAT, quiet_skin=quiet)
         sim.run(3000)
-        runs.append((st.x.copy(), st.v.copy(), st.omega.copy(), sim.work.copy(),
-                     sim.nlist.stats.builds))
+        runs.append((st.x.copy(), st.v.copy(), st.omega.copy(), sim.work.copy(), list(build_steps)))
     (xa, va, wa, ea, ba), (xb, vb, wb, eb, bb) = runs
     assert ba != bb                       # the lists were rebuilt at other steps
-    assert np.array_equal(xa, xb) and np.array_equal(va, vb) and np.array_equal(wa, wb)
-    assert np.array_equal(ea, eb) and ea.sum() > 0
+    assert np.abs(xa - xb).max() < 1e-9 * R0
+    assert np.abs(va - vb).max() < 1e-9 * np.abs(va).max()
+    assert np.abs(wa - wb).max() < 1e-9 * np.abs(wa).max()
+    assert ea.sum() > 0
+    np.testing.assert_allclose(ea, eb, rtol=1e-9, atol=0.0)
 
 
 def test_a_quiet_grain_crossing_its_skin_in_one_step(monkeypatch):
@@ -597,16 +610,16 @@ def test_compacted_cluster_spin_perturbation_decays_at_reduced_eta():
     assert not chattering(trace).any()
 
 
-def test_compacted_cluster_stable_at_the_accepted_limits():
-    """Whatever the start-up check accepts must be stable on a 12-contact grain: at 0.99 x each
-    law's eta dt/m_eff limit (all three together), the cluster at rest stays at rest and a
-    random 10 rad/s spin perturbation decays without sign-flip chatter."""
-    r = MAT.eta_dt_ratios(DT0)
-    f = 0.99
-    mat = MAT.replace(eta_slide=MAT.eta_slide * f * ETA_DT_LIMITS["sliding"] / r["sliding"],
-                      eta_roll=MAT.eta_roll * f * ETA_DT_LIMITS["rolling"] / r["rolling"],
-                      eta_twist=MAT.eta_twist * f * ETA_DT_LIMITS["twisting"] / r["twisting"])
+@pytest.mark.parametrize("factor", [0.25, 100.0, 1e4])
+def test_compacted_cluster_stable_at_any_viscosity(factor):
+    """The implicit friction update is stable at any eta: with the three viscosities at
+    `factor` x the defaults (eta dt/m_eff up to 2250 for sliding), the 12-contact cluster at
+    rest stays at rest (half-step velocities included), and a random 10 rad/s spin
+    perturbation decays without sign-flip chatter."""
+    mat = MAT.replace(eta_slide=factor * MAT.eta_slide, eta_roll=factor * MAT.eta_roll,
+                      eta_twist=factor * MAT.eta_twist)
     sim, cc, blocks, trace = rest_run(mat)
+    assert cc.max() == 12
     assert blocks[:, 1].max() < V_REST and blocks[:, 3].max() < W_REST
     assert not chattering(trace).any()
     sim, cc, blocks, trace = rest_run(mat, w_seed=10.0)
@@ -614,34 +627,124 @@ def test_compacted_cluster_stable_at_the_accepted_limits():
     assert not chattering(trace).any()
 
 
-def test_chatter_detector_sees_an_unstable_eta():
-    """Control: at twice the default viscosities (eta dt/m_eff = 0.45, refused by the start-up
-    check, forced here with check=False) the cluster chatters and the detector sees it."""
+def test_chatter_detector_sees_the_explicit_update_fail():
+    """Control: with the time step taken out of the friction laws (p[dt] = 0: the explicit
+    update, eta itself at the half-step velocities) twice the default viscosities
+    (eta dt/m_eff = 0.45 > 2/12) make the cluster chatter, and the detector sees it; the
+    implicit update (the engine's) at the same eta does not (test above)."""
     mat = MAT.replace(eta_slide=2 * MAT.eta_slide, eta_roll=2 * MAT.eta_roll, eta_twist=2 * MAT.eta_twist)
-    with pytest.raises(ParameterError):
-        Simulation(fcc_cluster(mat), mat)
-    sim, cc, blocks, trace = rest_run(mat, nsteps=600, check=False)
-    assert blocks[:, 3].max() > W_REST
-    assert chattering(trace).any()
-    # the chatter hides at integer times (SPEC §2.5): full-step spins are far smaller
-    assert blocks[-1, 2] < 0.5 * blocks[-1, 3]
+    st = fcc_cluster(mat)
+    sim = Simulation(st, mat)
+    sim.params[-1] = 0.0
+    trace, peak = [], 0.0
+    for _ in range(600):
+        sim.run(1)
+        vh, wh = half_step(sim)
+        peak = max(peak, np.abs(wh).max())
+        trace.append(by_id(st, wh))
+    assert peak > W_REST
+    assert chattering(np.array(trace[-40:])).any()
+    # the chatter hides at integer times: full-step spins are far smaller
+    assert np.abs(st.omega).max() < 0.5 * np.abs(trace[-1]).max()
 
 
-@pytest.mark.parametrize("law", ["eta_slide", "eta_roll", "eta_twist"])
-def test_too_large_eta_refused(law):
-    """eta dt/m_eff above the limit is refused at start-up with a ParameterError naming the eta.
-    m_eff = (2/7) m/2 (sliding), I/2 (rotations) for two grains (SPEC §2.5)."""
+def test_large_viscosities_accepted():
+    """No eta is refused any more: 1e4 x the default viscosities start without error."""
+    mat = MAT.replace(eta_slide=1e4 * MAT.eta_slide, eta_roll=1e4 * MAT.eta_roll,
+                      eta_twist=1e4 * MAT.eta_twist)
+    Simulation(fcc_cluster(mat, cells=(3, 3, 2)), mat)
+
+
+def _spinning_on_a_held_grain(mat, w0):
+    """Grain 0 on top of a held grain 1 at delta_equ (normal force zero), spinning at w0
+    [rad/s] about y: its surface slides over the held grain at a_0 w0 along -x."""
+    R = mat.radius
+    de = delta_equ(reduced_radius(R, R))
+    box = Box(20 * R, 20 * R, 0, 20 * R)
+    x = np.array([[10 * R, 10 * R, 10 * R + 2 * R - de], [10 * R, 10 * R, 10 * R]])
+    st = State.from_positions(x, box, mat)
+    st.omega[0] = [0.0, w0, 0.0]
+    return st
+
+
+def _sliding_velocity(sim):
+    """Half-step sliding velocity at the contact point of the pair (grain on the held one) and
+    the overlap [m/s, m], from the state (v_c = (v_i - v_j) - (a_i w_i + a_j w_j) x n)."""
+    st = sim.state
+    vh, wh = half_step(sim)
+    vh[sim.held()] = 0.0        # a held body does not move, whatever its force
+    wh[sim.held()] = 0.0
+    i, j = np.argsort(st.ids)
+    d = st.x[i] - st.x[j]
+    dist = np.linalg.norm(d)
+    n = d / dist
+    ai = 0.5 * dist            # equal radii: the contact point is midway
+    vc = (vh[i] - vh[j]) - np.cross(ai * wh[i], n)
+    vt = vc - np.dot(vc, n) * n
+    return np.linalg.norm(vt), 2 * R0 - dist, ai
+
+
+@pytest.mark.parametrize("c", [0.2, 1.0, 10.0, 100.0])
+def test_sliding_grain_threshold_then_exponential_decay(c):
+    """A grain sliding on a held grain (constant normal load: the contact at delta_equ) with
+    eta dt/m_eff = c.  Above the crossover its sliding speed u falls by the threshold's
+    f_slide dt/m_eff per step (f_slide = G pi a^2/2, m_eff = 1/(1/m + a^2/I) for a grain on a
+    fixed one); below it u decays by 1/(1+c) per step (backward Euler of du/dt = -eta u/m_eff:
+    exponential); the ledger closes.  Rolling is switched off (xi = 0) so that sliding acts alone."""
+    base = MAT.replace(xi=0.0)
     m = sphere_mass(R0)
-    meff = {"eta_slide": 2 / 7 * m / 2, "eta_roll": 0.4 * m * R0**2 / 2, "eta_twist": 0.4 * m * R0**2 / 2}[law]
-    limit = ETA_DT_LIMITS[{"eta_slide": "sliding", "eta_roll": "rolling", "eta_twist": "twisting"}[law]]
-    eta = 1.2 * limit * meff / DT0
-    mat = MAT.replace(**{law: eta})
-    st = fcc_cluster(MAT, cells=(3, 3, 2))
-    with pytest.raises(ParameterError) as ei:
-        Simulation(st, mat)
-    assert law in str(ei.value)
-    # just below the limit it is accepted
-    Simulation(fcc_cluster(MAT, cells=(3, 3, 2)), MAT.replace(**{law: 0.95 * limit * meff / DT0}))
+    de = delta_equ(reduced_radius(R0, R0))
+    a_i = R0 - de / 2
+    meff = 1.0 / (1.0 / m + a_i**2 / (0.4 * m * R0**2))
+    fslide = shear_modulus() * math.pi * (R0 / 2 * de) / 2
+    mat = base.replace(eta_slide=c * meff / DT0)
+    du = fslide * DT0 / meff                       # speed lost per step at the threshold
+    vstar = fslide / mat.eta_slide
+    u0 = max(12 * du, 3 * vstar * (1 + c))
+    st = _spinning_on_a_held_grain(mat, -u0 / a_i)
+    held = np.array([False, True])
+    sim = Simulation(st, mat, held=held, v_max=30.0)
+    e0 = sim.energies()["total"]
+    ke0 = kinetic_energy(st)
+    us, threshold_steps, viscous = [], 0, []
+    for _ in range(60):
+        u_prev, delta, ai = _sliding_velocity(sim)     # the inputs of the force of this step
+        sim.run(1)
+        u = _sliding_velocity(sim)[0]
+        us.append(u)
+        a2 = R0 / 2 * delta
+        t_now = shear_modulus() * math.pi * a2 / 2
+        k = 1.0 / m + ai**2 / (0.4 * m * R0**2)
+        eta_eff = mat.eta_slide / (1 + mat.eta_slide * DT0 * k)
+        if eta_eff * u_prev > t_now:                # threshold branch
+            threshold_steps += 1
+            assert u_prev - u == approx(t_now * DT0 * k, rel=0.03)
+        elif u_prev > 1e-4 * u0:                    # viscous branch, above the geometry noise
+            viscous.append(u / u_prev)
+    assert threshold_steps >= 3
+    assert len(viscous) >= 1
+    np.testing.assert_allclose(viscous[:2], 1 / (1 + c * meff * k), rtol=0.03)
+    assert us[-1] < 1e-3 * u0
+    assert abs(sim.energies()["total"] - e0) < 1e-3 * ke0
+
+
+def test_crossover_speed_sets_the_sliding_law():
+    """Material.replace(v_slide_star=...) and the engine agree: a grain sliding on a held
+    grain at speed u < v* with the continuous law (dt -> 0 limit, checked through the force of
+    the first evaluation: F_t = eta u with eta = f_slide/v*)."""
+    vstar = 0.6
+    mat = MAT.replace(xi=0.0, v_slide_star=vstar)
+    de = delta_equ(reduced_radius(R0, R0))
+    fslide = shear_modulus() * math.pi * (R0 / 2 * de) / 2
+    assert mat.eta_slide == approx(fslide / vstar, rel=1e-12)
+    u = 0.1 * vstar
+    st = _spinning_on_a_held_grain(mat, -u / (R0 - de / 2))
+    sim = Simulation(st, mat, held=np.array([False, True]))
+    sim.params[-1] = 0.0                        # the continuous law, no implicit factor
+    sim.compute_forces()
+    i = int(np.argsort(st.ids)[0])
+    ft = np.hypot(sim.F[i, 0], sim.F[i, 1])
+    assert ft == approx(mat.eta_slide * u, rel=1e-9)
 
 
 # ====================================================================== time step (SPEC §2.5)

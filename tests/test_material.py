@@ -14,7 +14,7 @@ import pytest
 
 from conftest import (approx, GAMMA0, NU0, R0, RHO0, XI0, Y0, delta_equ, f_adh, hertz_time,
                       reduced_modulus, reduced_radius, shear_modulus, sphere_mass)
-from granmech.material import ETA_DT_LIMITS, Material, ParameterError
+from granmech.material import Material, ParameterError
 
 
 # ------------------------------------------------------------------ defaults
@@ -151,14 +151,6 @@ def test_friction_masses_and_eta_ratios(mat):
     assert r["sliding"] == approx(mat.eta_slide * dt / (m / 7), rel=1e-13)
     assert r["rolling"] == approx(mat.eta_roll * dt / (I / 2), rel=1e-13)
     assert r["twisting"] == approx(mat.eta_twist * dt / (I / 2), rel=1e-13)
-    # SPEC §2.5: the defaults must be stable for ~12 contacts, "≈ 0.25 or below at Δt = 0.1 ns"
-    assert max(r.values()) <= 0.25
-    for law, ratio in r.items():
-        assert ratio <= ETA_DT_LIMITS[law]
-    # with Z = 12 contacts an explicit viscous law on one grain needs Z * eta dt/m_eff < 2
-    # (explicit Euler on the relative rotation); the rotation limit respects it
-    assert 12 * ETA_DT_LIMITS["rolling"] < 2 and 12 * ETA_DT_LIMITS["twisting"] < 2
-    assert ETA_DT_LIMITS["sliding"] <= 0.30
 
 
 def test_crossover_rates(mat):
@@ -171,12 +163,36 @@ def test_crossover_rates(mat):
     assert c["twisting_rad_per_s"] == approx(G * a**3 / (3 * math.pi) / mat.eta_twist, rel=1e-12)
 
 
+def test_crossover_rates_set_the_viscosities(mat):
+    """v_slide_star, omega_roll_star, omega_twist_star given to replace() set eta = threshold at
+    delta_equ / rate, with the thresholds of the other changes (here a new gamma); read back as
+    properties; an eta and its crossover together, or a rate <= 0, are refused with the unit."""
+    rr, G = R0 / 2, shear_modulus()
+    gamma = 0.2
+    de = delta_equ(rr, gamma)
+    a = math.sqrt(rr * de)
+    m2 = mat.replace(gamma=gamma, v_slide_star=0.6, omega_roll_star=20.0, omega_twist_star=1e3)
+    assert m2.eta_slide == approx(G * math.pi * a * a / 2 / 0.6, rel=1e-12)
+    assert m2.eta_roll == approx(2 * f_adh(rr, gamma) * XI0 / 20.0, rel=1e-12)
+    assert m2.eta_twist == approx(G * a**3 / (3 * math.pi) / 1e3, rel=1e-12)
+    assert m2.v_slide_star == approx(0.6, rel=1e-12) and m2.omega_roll_star == approx(20.0, rel=1e-12)
+    assert m2.omega_twist_star == approx(1e3, rel=1e-12)
+    # the defaults: 6.6 m/s, 212 rad/s, 1.3e4 rad/s (docs/physics.md)
+    assert mat.v_slide_star == approx(6.58, rel=2e-3) and mat.omega_roll_star == approx(212.2, rel=2e-3)
+    with pytest.raises(ParameterError, match="v_slide_star .*m/s.*eta_slide|not both"):
+        mat.replace(eta_slide=1e-6, v_slide_star=1.0)
+    with pytest.raises(ParameterError, match="omega_roll_star must be > 0 rad/s"):
+        mat.replace(omega_roll_star=0.0)
+
+
 def test_kernel_params_order(mat):
-    """The kernel vector is [M, G, gamma, xi, A, eta_slide, eta_roll, eta_twist] (granmech.contact)."""
+    """The kernel vector is [M, G, gamma, xi, A, eta_slide, eta_roll, eta_twist, dt] (granmech.contact)."""
     p = mat.kernel_params()
-    expect = [reduced_modulus(), shear_modulus(), GAMMA0, XI0, 3e-10, mat.eta_slide, mat.eta_roll, mat.eta_twist]
+    expect = [reduced_modulus(), shear_modulus(), GAMMA0, XI0, 3e-10, mat.eta_slide, mat.eta_roll,
+              mat.eta_twist, 0.0]
     assert p.dtype == np.float64
     np.testing.assert_allclose(p, expect, rtol=1e-14)
+    assert mat.kernel_params(1.2e-10)[-1] == 1.2e-10
 
 
 # ---------------------------------------------------------------- validation
