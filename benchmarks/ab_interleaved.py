@@ -11,8 +11,10 @@ imported under another name next to the working tree's, both build the same
 ``granmech bench`` state, and they alternate: ``--rounds`` rounds of
 ``--steps`` steps, the order flipped every round.  Printed: the median and
 quartiles of the per-round ratio new/base of the whole-run rate, the same for
-the force loop alone (:func:`granmech.bench.kernel_times`), and whether the
-two trajectories are bit-identical (positions, velocities, work per channel).
+the force loop and the kick pass alone (:func:`granmech.bench.kernel_times`),
+the list builds in the timed steps (a change of the physics moves the
+whole-run rate through them too), and whether the two trajectories are
+bit-identical (positions, velocities, work per channel).
 """
 
 from __future__ import annotations
@@ -68,13 +70,19 @@ def main(argv=None) -> int:
             sims[name], kt[name] = sim, bench.kernel_times
         run = {k: [] for k in sims}
         force = {k: [] for k in sims}
+        kick = {k: [] for k in sims}
+        builds = {k: 0 for k in sims}
         for r in range(a.rounds):
             for k in (list(sims) if r % 2 == 0 else list(sims)[::-1]):
                 s = sims[k]
-                force[k].append(kt[k](s, reps=10, groups=3)["forces"])
+                times = kt[k](s, reps=10, groups=3)
+                force[k].append(times["forces"])
+                kick[k].append(times["kick"])
+                b0 = s.nlist.stats.builds
                 t0 = time.perf_counter()
                 s.run(a.steps)
                 run[k].append(s.state.n * a.steps / (time.perf_counter() - t0))
+                builds[k] += s.nlist.stats.builds - b0
         rb, rn = np.array(run["granmech_base"]), np.array(run["granmech"])
         fb, fn = np.array(force["granmech_base"]), np.array(force["granmech"])
         sb, sn = sims["granmech_base"], sims["granmech"]
@@ -85,6 +93,10 @@ def main(argv=None) -> int:
         print(f"force loop alone [ns per body]: base {np.median(fb) * 1e9 / sb.state.n:.1f}, "
               f"new {np.median(fn) * 1e9 / sn.state.n:.1f}")
         print(f"  ratio new/base per round: {_quart(fn / fb)} (< 1: new faster)")
+        kb, kn = np.array(kick["granmech_base"]), np.array(kick["granmech"])
+        print(f"kick pass alone [ns per body]: base {np.median(kb) * 1e9 / sb.state.n:.1f}, "
+              f"new {np.median(kn) * 1e9 / sn.state.n:.1f}; ratio {_quart(kn / kb)}")
+        print(f"list builds in the timed steps: base {builds['granmech_base']}, new {builds['granmech']}")
         same = (sb.state.x.shape == sn.state.x.shape and np.array_equal(sb.state.x, sn.state.x)
                 and np.array_equal(sb.state.v, sn.state.v) and np.array_equal(sb.work, sn.work))
         print(f"bit-identical trajectories (x, v, work): {same}")

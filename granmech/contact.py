@@ -93,19 +93,6 @@ def regularised_magnitude(threshold, eta, rate):
 
 
 @njit(cache=True, inline="always")
-def regularised_factor(threshold, eta, rate):
-    """The law of :func:`regularised_magnitude` as magnitude / rate [kg/s or N m s].
-
-    The force (torque) is -factor times the relative velocity (rotation)
-    vector; in the viscous branch the factor is eta itself, so no division is
-    needed, and a zero rate gives a zero force."""
-    visc = eta * rate
-    if visc <= threshold:
-        return eta
-    return threshold / rate
-
-
-@njit(cache=True, inline="always")
 def implicit_viscosity(eta, dt, k):
     """Viscosity of one step of the backward-Euler update of a friction law [kg/s or N m s].
 
@@ -123,6 +110,20 @@ def implicit_viscosity(eta, dt, k):
     most 1/dt whatever their number.  docs/physics.md, "The friction update".
     """
     return eta / (1.0 + eta * dt * k)
+
+
+@njit(cache=True, inline="always")
+def implicit_factor(threshold, eta, dt, k, rate):
+    """The regularised law min(threshold, eta_eff rate) as magnitude / rate, with
+    eta_eff = :func:`implicit_viscosity` (eta, dt, k) [kg/s or N m s].
+
+    The force (torque) is -factor times the relative velocity (rotation)
+    vector.  One division: the branch is chosen by comparing eta rate with
+    threshold (1 + eta dt k), and a zero rate (viscous) divides by 1 + eta dt k."""
+    den = 1.0 + eta * dt * k
+    viscous = eta * rate <= threshold * den
+    num = eta if viscous else threshold
+    return num / (den if viscous else rate)
 
 
 @njit(cache=True, inline="always")
@@ -178,7 +179,8 @@ def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
     Rolling (SPEC §2.3): w_r = tangential part of (w_i - w_j), torque on i
     -min(D_r, eta_r |w_r|) w_r/|w_r|, opposite on j.  Twisting (SPEC §2.4):
     w_tw = normal part of (w_i - w_j), torque -min(D_t, eta_t |w_tw|) w_tw/|w_tw|.
-    Each eta is the step's :func:`implicit_viscosity` (eta itself for dt = 0).
+    Each eta is the step's :func:`implicit_viscosity` (eta itself for dt = 0), see
+    :func:`implicit_factor`.
     """
     d2 = dx * dx + dy * dy + dz * dz
     rsum = ri + rj
@@ -235,7 +237,7 @@ def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
     # F_t = -fac v_t (zero for v_t = 0, and for a = 0)
     dt = p[P_DT]
     ks = zmi + ai * ai * zii + zmj + aj * aj * zij
-    fac = regularised_factor(sliding_threshold(a, G), implicit_viscosity(p[P_ETA_S], dt, ks), vt)
+    fac = implicit_factor(sliding_threshold(a, G), p[P_ETA_S], dt, ks, vt)
     ftx = -fac * vtx
     fty = -fac * vty
     ftz = -fac * vtz
@@ -258,13 +260,13 @@ def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
     orz = oz - on * nz
     wr = math.sqrt(orx * orx + ory * ory + orz * orz)
     kr = zii + zij
-    fac = regularised_factor(rolling_threshold(f_adh, p[P_XI]), implicit_viscosity(p[P_ETA_R], dt, kr), wr)
+    fac = implicit_factor(rolling_threshold(f_adh, p[P_XI]), p[P_ETA_R], dt, kr, wr)
     rx = -fac * orx
     ry = -fac * ory
     rz = -fac * orz
     p_roll = fac * wr * wr
     wt = abs(on)
-    fac = regularised_factor(twisting_threshold(a, G), implicit_viscosity(p[P_ETA_T], dt, kr), wt)
+    fac = implicit_factor(twisting_threshold(a, G), p[P_ETA_T], dt, kr, wt)
     qx = -fac * on * nx
     qy = -fac * on * ny
     qz = -fac * on * nz

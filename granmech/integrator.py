@@ -78,15 +78,16 @@ NROW = NIN + NRES
 
 
 @njit(cache=True, inline="always")
-def _gather(buf, k, x, v, w, radius, S, i, j, lx, ly):
+def _gather(buf, k, x, v, w, S, i, j, lx, ly):
     """Inputs of pair (i, j) into column k of the block buffer; 1 if the two
-    bodies overlap, else 0.  S (N, 2) holds each body's inertia shares
-    (Z/m, Z/I) of the implicit friction update (see :class:`Simulation`)."""
+    bodies overlap, else 0.  S (N, 3) holds each body's radius [m] and its
+    inertia shares Z/m [1/kg], Z/I [1/(kg m^2)] of the implicit friction update
+    (one row: the three values share a cache line)."""
     dx = minimum_image(x[i, 0] - x[j, 0], lx)
     dy = minimum_image(x[i, 1] - x[j, 1], ly)
     dz = x[i, 2] - x[j, 2]
-    ri = radius[i]
-    rj = radius[j]
+    ri = S[i, 0]
+    rj = S[j, 0]
     buf[0 * BLK + k] = dx
     buf[1 * BLK + k] = dy
     buf[2 * BLK + k] = dz
@@ -97,10 +98,10 @@ def _gather(buf, k, x, v, w, radius, S, i, j, lx, ly):
         buf[(12 + m) * BLK + k] = w[j, m]
     buf[15 * BLK + k] = ri
     buf[16 * BLK + k] = rj
-    buf[17 * BLK + k] = S[i, 0]
-    buf[18 * BLK + k] = S[i, 1]
-    buf[19 * BLK + k] = S[j, 0]
-    buf[20 * BLK + k] = S[j, 1]
+    buf[17 * BLK + k] = S[i, 1]
+    buf[18 * BLK + k] = S[i, 2]
+    buf[19 * BLK + k] = S[j, 1]
+    buf[20 * BLK + k] = S[j, 2]
     rs = ri + rj
     return 1 if dx * dx + dy * dy + dz * dz < rs * rs else 0
 
@@ -206,11 +207,11 @@ def _flush(buf, bi, bj, nb, p, F, T, D, C):
 
 
 @njit(cache=True, inline="always")
-def _push(buf, bi, bj, nb, x, v, w, radius, S, i, j, lx, ly, p, F, T, D, C):
+def _push(buf, bi, bj, nb, x, v, w, S, i, j, lx, ly, p, F, T, D, C):
     """Gather pair (i, j) into column nb of the block; the new fill: nb + 1 if
     the bodies overlap, else nb (the column is overwritten next, no branch).
     A full block is evaluated and added (fill 0)."""
-    t = _gather(buf, nb, x, v, w, radius, S, i, j, lx, ly)
+    t = _gather(buf, nb, x, v, w, S, i, j, lx, ly)
     bi[nb] = i
     bj[nb] = j
     nb += t
@@ -221,7 +222,7 @@ def _push(buf, bi, bj, nb, x, v, w, radius, S, i, j, lx, ly, p, F, T, D, C):
 
 
 @njit(cache=True, inline="always")
-def _pairs_in_blocks(x, v, w, radius, S, pi, pj, k0, k1, lx, ly, p, F, T, D, C, buf, bi, bj):
+def _pairs_in_blocks(x, v, w, S, pi, pj, k0, k1, lx, ly, p, F, T, D, C, buf, bi, bj):
     """Add the pairs (pi[k], pj[k]), k0 <= k < k1, that overlap to both bodies.
 
     Every pair is gathered into the next free column of the block buffer,
@@ -230,13 +231,13 @@ def _pairs_in_blocks(x, v, w, radius, S, pi, pj, k0, k1, lx, ly, p, F, T, D, C, 
     of BLK overlapping pairs are evaluated in SIMD lanes and added in order."""
     nb = 0
     for k in range(k0, k1):
-        nb = _push(buf, bi, bj, nb, x, v, w, radius, S, pi[k], pj[k], lx, ly, p, F, T, D, C)
+        nb = _push(buf, bi, bj, nb, x, v, w, S, pi[k], pj[k], lx, ly, p, F, T, D, C)
     if nb > 0:
         _flush(buf, bi, bj, nb, p, F, T, D, C)
 
 
 @njit(cache=True, inline="always")
-def _one_side_in_blocks(x, v, w, radius, S, pi, pj, order, q0, q1, j_side, lx, ly, p, F, T, D,
+def _one_side_in_blocks(x, v, w, S, pi, pj, order, q0, q1, j_side, lx, ly, p, F, T, D,
                         C, buf, bi):
     """Add one body's share of the cross-range pairs that overlap: pairs
     k = q (i's share) or k = order[q] (j's share, ``j_side``), q0 <= q < q1,
@@ -247,7 +248,7 @@ def _one_side_in_blocks(x, v, w, radius, S, pi, pj, order, q0, q1, j_side, lx, l
         k = order[q] if j_side else q
         i = pi[k]
         j = pj[k]
-        t = _gather(buf, nb, x, v, w, radius, S, i, j, lx, ly)
+        t = _gather(buf, nb, x, v, w, S, i, j, lx, ly)
         bi[nb] = j if j_side else i
         nb += t
         if nb == BLK or (q == q1 - 1 and nb > 0):
@@ -262,7 +263,7 @@ def _one_side_in_blocks(x, v, w, radius, S, pi, pj, order, q0, q1, j_side, lx, l
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def compute_forces(x, v, w, radius, S, lists, lx, ly, p, F, T, D, C):
+def compute_forces(x, v, w, S, lists, lx, ly, p, F, T, D, C):
     """Forces F, torques T [N, N m], dissipative parts D and contact counts C of
     all small-small pairs (S: the inertia shares, see :func:`_gather`).
 
@@ -291,16 +292,16 @@ def compute_forces(x, v, w, radius, S, lists, lx, ly, p, F, T, D, C):
         buf = np.zeros(NROW * BLK)
         bi = np.empty(BLK, np.int32)
         bj = np.empty(BLK, np.int32)
-        _pairs_in_blocks(x, v, w, radius, S, own_i, own_j, own_start[c], own_start[c + 1],
+        _pairs_in_blocks(x, v, w, S, own_i, own_j, own_start[c], own_start[c + 1],
                          lx, ly, p, F, T, D, C, buf, bi, bj)
-        _one_side_in_blocks(x, v, w, radius, S, cross_i, cross_j, cross_by_j, cross_i_start[c],
+        _one_side_in_blocks(x, v, w, S, cross_i, cross_j, cross_by_j, cross_i_start[c],
                             cross_i_start[c + 1], False, lx, ly, p, F, T, D, C, buf, bi)
-        _one_side_in_blocks(x, v, w, radius, S, cross_i, cross_j, cross_by_j, cross_j_start[c],
+        _one_side_in_blocks(x, v, w, S, cross_i, cross_j, cross_by_j, cross_j_start[c],
                             cross_j_start[c + 1], True, lx, ly, p, F, T, D, C, buf, bi)
 
 
 @njit(cache=True, error_model="numpy")
-def add_large_forces(x, v, w, radius, S, large_ids, large_start, large_index, lx, ly, p, F, T, D, C):
+def add_large_forces(x, v, w, S, large_ids, large_start, large_index, lx, ly, p, F, T, D, C):
     """Add the pairs of the large bodies (serial, fixed order)."""
     buf = np.zeros(NROW * BLK)
     bi = np.empty(BLK, np.int32)
@@ -309,7 +310,7 @@ def add_large_forces(x, v, w, radius, S, large_ids, large_start, large_index, lx
     for b in range(large_ids.shape[0]):
         i = large_ids[b]
         for q in range(large_start[b], large_start[b + 1]):
-            nb = _push(buf, bi, bj, nb, x, v, w, radius, S, i, large_index[q], lx, ly, p, F, T, D, C)
+            nb = _push(buf, bi, bj, nb, x, v, w, S, i, large_index[q], lx, ly, p, F, T, D, C)
     if nb > 0:
         _flush(buf, bi, bj, nb, p, F, T, D, C)
 
@@ -417,8 +418,8 @@ def _inertia_shares(S, C, inv_m, inv_I, i):
     count Z = C[i] (at least 1), for the implicit friction update of the next
     force evaluation (:func:`granmech.contact.implicit_viscosity`)."""
     z = C[i] if C[i] > 1.0 else 1.0
-    S[i, 0] = z * inv_m[i]
-    S[i, 1] = z * inv_I[i]
+    S[i, 1] = z * inv_m[i]
+    S[i, 2] = z * inv_I[i]
 
 
 @njit(cache=True, inline="always")
@@ -569,15 +570,15 @@ def _large_displacement(x, large_ids, large_x_ref, lx, ly):
 
 
 @njit(cache=True, error_model="numpy")
-def _force_kick(x, v, w, F, T, D, C, S, inv_m, inv_I, radius, dt, gz, lx, ly, p, lists,
+def _force_kick(x, v, w, F, T, D, C, S, inv_m, inv_I, dt, gz, lx, ly, p, lists,
                 large_ids, large_start, large_index, work, acc, bad, image, x_ref, lim2, small,
                 dmax, then_drift):
     """Second half of a step: forces at the new positions, half kick, work per
     channel; with ``then_drift`` also the next step's kick and drift.
 
     Returns True when a velocity became non-finite."""
-    compute_forces(x, v, w, radius, S, lists, lx, ly, p, F, T, D, C)
-    add_large_forces(x, v, w, radius, S, large_ids, large_start, large_index, lx, ly, p, F, T, D, C)
+    compute_forces(x, v, w, S, lists, lx, ly, p, F, T, D, C)
+    add_large_forces(x, v, w, S, large_ids, large_start, large_index, lx, ly, p, F, T, D, C)
     _kick(x, v, w, F, T, D, C, S, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, small, dmax,
           bad, acc, then_drift)
     for k in range(work.shape[0]):
@@ -609,7 +610,7 @@ def _must_rebuild(x, dmax, large_ids, large_x_ref, lx, ly, skin_large, d_small_a
 
 
 @njit(cache=True, error_model="numpy")
-def advance(nsteps, x, v, w, F, T, D, C, S, inv_m, inv_I, radius, small, image, dt, gz, lx, ly, p,
+def advance(nsteps, x, v, w, F, T, D, C, S, inv_m, inv_I, small, image, dt, gz, lx, ly, p,
             lists, x_ref, lim2, large_ids, large_start, large_index, large_x_ref, skin_large,
             d_small_at_large_build, work, acc, dmax, bad):
     """Run up to ``nsteps`` velocity-Verlet steps; stop when a list must be rebuilt.
@@ -637,7 +638,7 @@ def advance(nsteps, x, v, w, F, T, D, C, S, inv_m, inv_I, radius, small, image, 
         if status != DONE:
             return s, status
         last = s == nsteps - 1
-        if _force_kick(x, v, w, F, T, D, C, S, inv_m, inv_I, radius, dt, gz, lx, ly, p, lists,
+        if _force_kick(x, v, w, F, T, D, C, S, inv_m, inv_I, dt, gz, lx, ly, p, lists,
                        large_ids, large_start, large_index, work, acc, bad, image, x_ref, lim2,
                        small, dmax, not last):
             return s + 1, NONFINITE
@@ -786,10 +787,11 @@ class Simulation:
         #: the list builds (the rest of a run is Python between compiled calls)
         self.seconds = {"stepping": 0.0, "lists": 0.0}
         self.D = np.zeros((state.n, N_LEDGER if self.ledger else 0))
-        #: contacts of every body at the last force evaluation, and the inertia
-        #: shares (Z/m, Z/I) that the next one uses in the implicit friction update
+        #: contacts of every body at the last force evaluation, and per body its
+        #: radius and the inertia shares (Z/m, Z/I) that the next evaluation uses
+        #: in the implicit friction update
         self.C = np.zeros(state.n)
-        self.S = np.zeros((state.n, 2))
+        self.S = np.zeros((state.n, 3))
         self._acc = np.zeros((NCHUNKS, N_CHANNELS))
         self._dmax = np.zeros((NCHUNKS, 2))
         self._bad = np.zeros(NCHUNKS, np.int64)
@@ -881,15 +883,16 @@ class Simulation:
         (the same counts and arithmetic as the force loop and the kick pass)."""
         self.C[:] = self.contact_counts()
         z = np.maximum(self.C, 1.0)
-        self.S[:, 0] = z * self.inv_m
-        self.S[:, 1] = z * self.inv_I
+        self.S[:, 0] = self.state.radius
+        self.S[:, 1] = z * self.inv_m
+        self.S[:, 2] = z * self.inv_I
 
     def compute_forces(self) -> None:
         """Forces and torques at the current state (no time advance)."""
         s, nl, b = self.state, self.nlist, self.state.box
-        compute_forces(s.x, s.v, s.omega, s.radius, self.S, nl.kernel_lists(), b.lx, b.ly,
+        compute_forces(s.x, s.v, s.omega, self.S, nl.kernel_lists(), b.lx, b.ly,
                        self.params, self.F, self.T, self.D, self.C)
-        add_large_forces(s.x, s.v, s.omega, s.radius, self.S, nl.large_ids, nl.large_start,
+        add_large_forces(s.x, s.v, s.omega, self.S, nl.large_ids, nl.large_start,
                          nl.large_index, b.lx, b.ly, self.params, self.F, self.T, self.D, self.C)
 
     # ------------------------------------------------------------------ stepping
@@ -906,8 +909,7 @@ class Simulation:
             large_ref = getattr(nl, "large_x_ref", _NO_LARGE)
             t0 = clock()
             done, status = advance(left, s.x, s.v, s.omega, self.F, self.T, self.D, self.C, self.S,
-                                   self.inv_m,
-                                   self.inv_I, s.radius, nl.small, s.image, self.dt, self.gravity,
+                                   self.inv_m, self.inv_I, nl.small, s.image, self.dt, self.gravity,
                                    b.lx, b.ly, self.params, nl.kernel_lists(), nl.x_ref, nl.lim2,
                                    nl.large_ids, nl.large_start, nl.large_index, large_ref, self.skin_large, self._d_small_at_large_build,
                                    self.work, self._acc, self._dmax, self._bad)
@@ -932,8 +934,8 @@ class Simulation:
                 t2 = clock()
                 self.seconds["lists"] += t2 - t1
                 bad = _force_kick(s.x, s.v, s.omega, self.F, self.T, self.D, self.C, self.S,
-                                  self.inv_m, self.inv_I,
-                                  s.radius, self.dt, self.gravity, b.lx, b.ly, self.params,
+                                  self.inv_m, self.inv_I, self.dt, self.gravity, b.lx, b.ly,
+                                  self.params,
                                   nl.kernel_lists(), nl.large_ids, nl.large_start, nl.large_index,
                                   self.work, self._acc, self._bad, s.image, nl.x_ref, nl.lim2,
                                   nl.small, self._dmax, False)

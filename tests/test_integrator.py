@@ -648,6 +648,27 @@ def test_chatter_detector_sees_the_explicit_update_fail():
     assert np.abs(st.omega).max() < 0.5 * np.abs(trace[-1]).max()
 
 
+@pytest.mark.parametrize("factor", [100.0, 1e4])
+def test_ledger_and_momenta_at_large_viscosity(factor):
+    """At factor x the default viscosities (the branch 100 / 1e4 times narrower), in the
+    loose cluster with every channel working: the ledger closes to 1e-3 E_kin(0) after 1000
+    steps, every channel dissipates, and momentum (periodic run) is conserved to round-off."""
+    mat = MAT.replace(eta_slide=factor * MAT.eta_slide, eta_roll=factor * MAT.eta_roll,
+                      eta_twist=factor * MAT.eta_twist)
+    st = jittered_cubic_cluster(mat, periodic=True)
+    ke0 = kinetic_energy(st)
+    p0 = (st.mass[:, None] * st.v).sum(axis=0)
+    pscale = float(np.sum(st.mass * np.linalg.norm(st.v, axis=1)))
+    sim = Simulation(st, mat)
+    e0 = sim.energies()
+    sim.run(NSTEPS)
+    e1 = sim.energies()
+    assert min(e1[c] for c in ("w_normal", "w_slide", "w_roll", "w_twist")) > 0
+    assert abs(e1["total"] - e0["total"]) < 1e-3 * ke0
+    p1 = (st.mass[:, None] * st.v).sum(axis=0)
+    assert np.abs(p1 - p0).max() < 1e-12 * pscale
+
+
 def test_large_viscosities_accepted():
     """No eta is refused any more: 1e4 x the default viscosities start without error."""
     mat = MAT.replace(eta_slide=1e4 * MAT.eta_slide, eta_roll=1e4 * MAT.eta_roll,
