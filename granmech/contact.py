@@ -12,7 +12,7 @@ delta_dot = -(v_i - v_j) . n.  Nothing acts for delta <= 0.
 The kernel parameter vector ``p`` is :meth:`granmech.material.Material.kernel_params`:
 ``p = [M, G, gamma, xi, A, eta_slide, eta_roll, eta_twist, dt]``; with dt = 0 the
 friction laws are the continuous ones, with the time step of the integrator
-they are its implicit update (:func:`implicit_viscosity`).
+their viscosities are limited to what one step can resolve (:func:`limited_viscosity`).
 """
 
 from __future__ import annotations
@@ -93,37 +93,40 @@ def regularised_magnitude(threshold, eta, rate):
 
 
 @njit(cache=True, inline="always")
-def implicit_viscosity(eta, dt, k):
-    """Viscosity of one step of the backward-Euler update of a friction law [kg/s or N m s].
+def limited_viscosity(eta, dt, k):
+    """The viscosity a friction law uses in one step: min(eta, 1/(dt k)) [kg/s or N m s].
 
     A contact whose relative motion u feels -eta u and whose two bodies give
-    it the inverse inertia k (their shares, see below) obeys
-    u_{n+1} = u_n - dt k eta u_{n+1}, so u_{n+1} = u_n / (1 + eta dt k): the
-    explicit force of the viscosity eta / (1 + eta dt k) at u_n gives exactly
-    this step.  It tends to eta as dt -> 0 and to 1/(dt k) (the force that
-    stops the relative motion in one step) as eta -> infinity.
+    it the inverse inertia k loses the fraction eta dt k of u in one explicit
+    step.  Up to eta dt k = 1 that is the law itself; beyond it the step would
+    reverse u (the chatter of a too stiff viscous branch), so the viscosity is
+    limited to 1/(dt k), the one that stops the relative motion in one step.
 
     k = Z_i w_i + Z_j w_j, where w is a body's part of the contact's inverse
     effective mass (1/m + a^2/I for sliding, 1/I for rolling and twisting) and
     Z its number of contacts: each body lends an equal share of its inertia to
-    each of its contacts, so that the viscous couplings of a body sum to at
-    most 1/dt whatever their number.  docs/physics.md, "The friction update".
+    each of its contacts, so that the viscous couplings of a body remove at
+    most its whole relative motion in one step, whatever their number: the
+    update is stable at any eta.  docs/physics.md, "The friction update".
     """
-    return eta / (1.0 + eta * dt * k)
+    return 1.0 / (dt * k) if eta * dt * k > 1.0 else eta
 
 
 @njit(cache=True, inline="always")
-def implicit_factor(threshold, eta, dt, k, rate):
+def friction_factor(threshold, eta, dt, k, rate):
     """The regularised law min(threshold, eta_eff rate) as magnitude / rate, with
-    eta_eff = :func:`implicit_viscosity` (eta, dt, k) [kg/s or N m s].
+    eta_eff = :func:`limited_viscosity` (eta, dt, k) [kg/s or N m s].
 
     The force (torque) is -factor times the relative velocity (rotation)
-    vector.  One division: the branch is chosen by comparing eta rate with
-    threshold (1 + eta dt k), and a zero rate (viscous) divides by 1 + eta dt k."""
-    den = 1.0 + eta * dt * k
-    viscous = eta * rate <= threshold * den
-    num = eta if viscous else threshold
-    return num / (den if viscous else rate)
+    vector.  One division and no division by zero: eta_eff = e / d with
+    (e, d) = (1, dt k) when limited and (eta, 1) otherwise, and the branch is
+    chosen by comparing e rate with threshold d."""
+    limited = eta * dt * k > 1.0
+    e = 1.0 if limited else eta
+    d = dt * k if limited else 1.0
+    viscous = e * rate <= threshold * d
+    num = e if viscous else threshold
+    return num / (d if viscous else rate)
 
 
 @njit(cache=True, inline="always")
@@ -152,7 +155,7 @@ def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
     (dx, dy, dz) = x_i - x_j (minimum image) [m]; v, w: velocities [m/s] and
     angular velocities [rad/s] of i and j; ri, rj radii [m]; zmi = Z_i/m_i
     [1/kg] and zii = Z_i/I_i [1/(kg m^2)] (and the same for j) the inertia
-    shares of the implicit friction update (:func:`implicit_viscosity`; zero
+    shares of the friction update (:func:`limited_viscosity`; zero
     for a body held fixed); p the kernel parameter vector.
 
     Returns a tuple of 31 floats:
@@ -179,8 +182,8 @@ def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
     Rolling (SPEC §2.3): w_r = tangential part of (w_i - w_j), torque on i
     -min(D_r, eta_r |w_r|) w_r/|w_r|, opposite on j.  Twisting (SPEC §2.4):
     w_tw = normal part of (w_i - w_j), torque -min(D_t, eta_t |w_tw|) w_tw/|w_tw|.
-    Each eta is the step's :func:`implicit_viscosity` (eta itself for dt = 0), see
-    :func:`implicit_factor`.
+    Each eta is the step's :func:`limited_viscosity` (eta itself for dt = 0), see
+    :func:`friction_factor`.
     """
     d2 = dx * dx + dy * dy + dz * dz
     rsum = ri + rj
@@ -237,7 +240,7 @@ def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
     # F_t = -fac v_t (zero for v_t = 0, and for a = 0)
     dt = p[P_DT]
     ks = zmi + ai * ai * zii + zmj + aj * aj * zij
-    fac = implicit_factor(sliding_threshold(a, G), p[P_ETA_S], dt, ks, vt)
+    fac = friction_factor(sliding_threshold(a, G), p[P_ETA_S], dt, ks, vt)
     ftx = -fac * vtx
     fty = -fac * vty
     ftz = -fac * vtz
@@ -260,13 +263,13 @@ def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
     orz = oz - on * nz
     wr = math.sqrt(orx * orx + ory * ory + orz * orz)
     kr = zii + zij
-    fac = implicit_factor(rolling_threshold(f_adh, p[P_XI]), p[P_ETA_R], dt, kr, wr)
+    fac = friction_factor(rolling_threshold(f_adh, p[P_XI]), p[P_ETA_R], dt, kr, wr)
     rx = -fac * orx
     ry = -fac * ory
     rz = -fac * orz
     p_roll = fac * wr * wr
     wt = abs(on)
-    fac = implicit_factor(twisting_threshold(a, G), p[P_ETA_T], dt, kr, wt)
+    fac = friction_factor(twisting_threshold(a, G), p[P_ETA_T], dt, kr, wt)
     qx = -fac * on * nx
     qy = -fac * on * ny
     qz = -fac * on * nz

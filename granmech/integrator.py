@@ -81,7 +81,7 @@ NROW = NIN + NRES
 def _gather(buf, k, x, v, w, S, i, j, lx, ly):
     """Inputs of pair (i, j) into column k of the block buffer; 1 if the two
     bodies overlap, else 0.  S (N, 3) holds each body's radius [m] and its
-    inertia shares Z/m [1/kg], Z/I [1/(kg m^2)] of the implicit friction update
+    inertia shares Z/m [1/kg], Z/I [1/(kg m^2)] of the friction update
     (one row: the three values share a cache line)."""
     dx = minimum_image(x[i, 0] - x[j, 0], lx)
     dy = minimum_image(x[i, 1] - x[j, 1], ly)
@@ -415,8 +415,8 @@ def _kick_drift(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, li
 @njit(cache=True, inline="always")
 def _inertia_shares(S, C, inv_m, inv_I, i):
     """Body i's inertia shares Z/m [1/kg], Z/I [1/(kg m^2)] from its contact
-    count Z = C[i] (at least 1), for the implicit friction update of the next
-    force evaluation (:func:`granmech.contact.implicit_viscosity`)."""
+    count Z = C[i] (at least 1), for the friction update of the next
+    force evaluation (:func:`granmech.contact.limited_viscosity`)."""
     z = C[i] if C[i] > 1.0 else 1.0
     S[i, 1] = z * inv_m[i]
     S[i, 2] = z * inv_I[i]
@@ -789,7 +789,7 @@ class Simulation:
         self.D = np.zeros((state.n, N_LEDGER if self.ledger else 0))
         #: contacts of every body at the last force evaluation, and per body its
         #: radius and the inertia shares (Z/m, Z/I) that the next evaluation uses
-        #: in the implicit friction update
+        #: in the friction update
         self.C = np.zeros(state.n)
         self.S = np.zeros((state.n, 3))
         self._acc = np.zeros((NCHUNKS, N_CHANNELS))
@@ -823,7 +823,7 @@ class Simulation:
         had), so that they hold the same pairs in the same order; the forces
         and the work are the stored ones, and the build counters are restored
         (they decide when the bodies are next reordered).  The contact counts
-        of the implicit friction update are those of the current positions,
+        of the friction update are those of the current positions,
         as the interrupted run had them."""
         sim = cls(state, material, dt=dt, _initialise=False, **kwargs)
         sim.nlist.replay(x_ref, x_large_build, state.radius, builds, large_builds, half_skin)

@@ -14,7 +14,7 @@ N·m·s.  The crossover rates at delta_equ -- ``v_slide_star`` [m/s],
 seen from the other side (eta = threshold at delta_equ / crossover) and can be
 given instead of the etas (:meth:`Material.replace`).  These are physical
 parameters: the time step does not change the law, and the integrator's
-implicit friction update is stable at any eta.
+friction update is stable at any eta (:func:`granmech.contact.limited_viscosity`).
 """
 
 from __future__ import annotations
@@ -283,7 +283,7 @@ class Material:
 
     def eta_dt_ratios(self, dt: float) -> dict:
         """eta*dt/m_eff of each regularised law for two grains: the viscous decay of
-        their relative motion per step (the implicit update divides it by 1 + this)."""
+        their relative motion per step (the update limits it to 1)."""
         ms = self.friction_mass_sliding()
         mi = self.friction_inertia()
         return {"sliding": self.eta_slide * dt / ms,
@@ -308,7 +308,7 @@ class Material:
         """The numbers the compiled pair law needs, packed in a float64 array.
 
         Order (see :mod:`granmech.contact`): M, G, gamma, xi, A, eta_slide,
-        eta_roll, eta_twist, dt (the time step [s] of the implicit friction
+        eta_roll, eta_twist, dt (the time step [s] of the friction
         update; 0 = the continuous laws).
         """
         return np.array([self.reduced_modulus, self.shear_modulus, self.gamma, self.xi,

@@ -9,8 +9,9 @@ Two time scales bound the step of the explicit integrator:
 The default step is ``t_c(v_max) / STEPS_PER_COLLISION`` (0.105 ns for silica
 at 30 m/s), never more than ``T_equ / 50``.  A step above ``t_c/5`` or
 ``T_equ/10`` is refused; above ``t_c/15`` a warning is given.  The friction
-laws set no limit: their update is implicit and stable at any viscosity
-(:func:`granmech.contact.implicit_viscosity`); the report gives eta*dt/m_eff.
+laws set no limit: their viscosities are limited to what one step resolves,
+which is stable at any viscosity (:func:`granmech.contact.limited_viscosity`);
+the report gives eta*dt/m_eff.
 """
 
 from __future__ import annotations
@@ -84,7 +85,7 @@ def format_report(rep: dict) -> str:
         f"({rep['steps_per_collision']:.1f} steps)",
         f"  contact oscillation period at delta_equ: {rep['contact_period_equ']:.4g} s "
         f"({rep['steps_per_period_equ']:.1f} steps)",
-        "  eta*dt/m_eff of two grains (implicit friction update): sliding {:.3g}, rolling {:.3g}, "
+        "  eta*dt/m_eff of two grains (limited to 1 per contact share): sliding {:.3g}, rolling {:.3g}, "
         "twisting {:.3g}".format(rep["eta_dt_over_meff_sliding"], rep["eta_dt_over_meff_rolling"],
                                  rep["eta_dt_over_meff_twisting"]),
     ])

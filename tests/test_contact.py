@@ -27,7 +27,7 @@ DE = delta_equ(RR)
 
 def call(xi, xj, vi, vj, wi, wj, ri=R0, rj=R0, p=P, shares=(0.0, 0.0, 0.0, 0.0)):
     """pair_interaction with vector arguments; returns (F_i, tau_i, tau_j, powers).
-    ``shares``: the inertia shares (Z/m, Z/I of i, then of j) of the implicit friction
+    ``shares``: the inertia shares (Z/m, Z/I of i, then of j) of the friction
     update; they act only when p holds a time step (the default P: dt = 0, the continuous law)."""
     d = np.asarray(xi, float) - np.asarray(xj, float)
     r = contact.pair_interaction(d[0], d[1], d[2], *map(float, vi), *map(float, vj),

@@ -55,7 +55,7 @@ def _packing(seed: int) -> State:
 def _reference(st: State, p: np.ndarray):
     """F, T, D by brute force, in the layout of the integrator (see _add_i),
     with the twisting torques as D[:, 12:15] (which the integrator does not store),
-    and the contact count of every body.  The inertia shares of the implicit
+    and the contact count of every body.  The inertia shares of the
     friction update are Z/m and Z/I with Z = max(contacts, 1) (docs/physics.md)."""
     n = st.n
     F = np.zeros((n, 3))
@@ -101,7 +101,7 @@ def test_force_loop_equals_pairwise_sum(seed):
     assert nl.n_cross > 50 and len(nl.large_ids) == 1      # every path of the loop is used
     F, T, D, npairs, Z = _reference(sim.state, sim.params)
     assert npairs > st.n                                    # a connected packing
-    assert sim.params[-1] == sim.dt > 0                     # the implicit friction update is on
+    assert sim.params[-1] == sim.dt > 0                     # the limited friction update is on
     assert np.array_equal(sim.C, Z)
     touching_large = int(np.sum(sim.contact_counts()[sim.state.types == PROJECTILE]))
     assert touching_large >= 1

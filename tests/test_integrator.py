@@ -612,7 +612,7 @@ def test_compacted_cluster_spin_perturbation_decays_at_reduced_eta():
 
 @pytest.mark.parametrize("factor", [0.25, 100.0, 1e4])
 def test_compacted_cluster_stable_at_any_viscosity(factor):
-    """The implicit friction update is stable at any eta: with the three viscosities at
+    """The friction update is stable at any eta: with the three viscosities at
     `factor` x the defaults (eta dt/m_eff up to 2250 for sliding), the 12-contact cluster at
     rest stays at rest (half-step velocities included), and a random 10 rad/s spin
     perturbation decays without sign-flip chatter."""
@@ -628,10 +628,10 @@ def test_compacted_cluster_stable_at_any_viscosity(factor):
 
 
 def test_chatter_detector_sees_the_explicit_update_fail():
-    """Control: with the time step taken out of the friction laws (p[dt] = 0: the explicit
-    update, eta itself at the half-step velocities) twice the default viscosities
-    (eta dt/m_eff = 0.45 > 2/12) make the cluster chatter, and the detector sees it; the
-    implicit update (the engine's) at the same eta does not (test above)."""
+    """Control: with the time step taken out of the friction laws (p[dt] = 0: eta itself,
+    not limited) twice the default viscosities (eta dt/m_eff = 0.45 > 2/12) make the
+    cluster chatter, and the detector sees it; the engine's limited update at the same eta
+    does not (test above)."""
     mat = MAT.replace(eta_slide=2 * MAT.eta_slide, eta_roll=2 * MAT.eta_roll, eta_twist=2 * MAT.eta_twist)
     st = fcc_cluster(mat)
     sim = Simulation(st, mat)
@@ -705,13 +705,15 @@ def _sliding_velocity(sim):
     return np.linalg.norm(vt), 2 * R0 - dist, ai
 
 
-@pytest.mark.parametrize("c", [0.2, 1.0, 10.0, 100.0])
+@pytest.mark.parametrize("c", [0.2, 0.6, 10.0, 100.0])
 def test_sliding_grain_threshold_then_exponential_decay(c):
     """A grain sliding on a held grain (constant normal load: the contact at delta_equ) with
     eta dt/m_eff = c.  Above the crossover its sliding speed u falls by the threshold's
     f_slide dt/m_eff per step (f_slide = G pi a^2/2, m_eff = 1/(1/m + a^2/I) for a grain on a
-    fixed one); below it u decays by 1/(1+c) per step (backward Euler of du/dt = -eta u/m_eff:
-    exponential); the ledger closes.  Rolling is switched off (xi = 0) so that sliding acts alone."""
+    fixed one); below it u decays by the factor 1 - c per step (the explicit step of
+    du/dt = -eta u/m_eff: exponential), and for c >= 1 the limited viscosity m_eff/dt stops
+    it in one step, never reversing it; the ledger closes.  Rolling is switched off (xi = 0)
+    so that sliding acts alone."""
     base = MAT.replace(xi=0.0)
     m = sphere_mass(R0)
     de = delta_equ(reduced_radius(R0, R0))
@@ -736,7 +738,7 @@ def test_sliding_grain_threshold_then_exponential_decay(c):
         a2 = R0 / 2 * delta
         t_now = shear_modulus() * math.pi * a2 / 2
         k = 1.0 / m + ai**2 / (0.4 * m * R0**2)
-        eta_eff = mat.eta_slide / (1 + mat.eta_slide * DT0 * k)
+        eta_eff = min(mat.eta_slide, 1.0 / (DT0 * k))
         if eta_eff * u_prev > t_now:                # threshold branch
             threshold_steps += 1
             assert u_prev - u == approx(t_now * DT0 * k, rel=0.03)
@@ -744,7 +746,10 @@ def test_sliding_grain_threshold_then_exponential_decay(c):
             viscous.append(u / u_prev)
     assert threshold_steps >= 3
     assert len(viscous) >= 1
-    np.testing.assert_allclose(viscous[:2], 1 / (1 + c * meff * k), rtol=0.03)
+    if c < 1:
+        np.testing.assert_allclose(viscous[:2], 1 - c * meff * k, rtol=0.03)
+    else:
+        assert viscous[0] < 1e-3                  # stopped in one step, not reversed
     assert us[-1] < 1e-3 * u0
     assert abs(sim.energies()["total"] - e0) < 1e-3 * ke0
 
@@ -761,7 +766,7 @@ def test_crossover_speed_sets_the_sliding_law():
     u = 0.1 * vstar
     st = _spinning_on_a_held_grain(mat, -u / (R0 - de / 2))
     sim = Simulation(st, mat, held=np.array([False, True]))
-    sim.params[-1] = 0.0                        # the continuous law, no implicit factor
+    sim.params[-1] = 0.0                        # the continuous law, no limit
     sim.compute_forces()
     i = int(np.argsort(st.ids)[0])
     ft = np.hypot(sim.F[i, 0], sim.F[i, 1])
