@@ -669,6 +669,23 @@ def test_ledger_and_momenta_at_large_viscosity(factor):
     assert np.abs(p1 - p0).max() < 1e-12 * pscale
 
 
+def test_limit_leaves_an_unstiff_run_unchanged():
+    """Where no contact's eta dt k exceeds 1 the limited update is the explicit law itself:
+    the loose cluster at dt/2 (every channel working) runs bit for bit as with the time step
+    taken out of the law (p[dt] = 0, never limited)."""
+    runs = []
+    for unlimited in (False, True):
+        st = jittered_cubic_cluster(MAT, periodic=True, seed=3)
+        sim = Simulation(st, MAT, dt=0.5 * DT0)
+        if unlimited:
+            sim.params[-1] = 0.0
+        sim.run(400)
+        runs.append((st.x.copy(), st.v.copy(), sim.work.copy()))
+    (xa, va, wa), (xb, vb, wb) = runs
+    assert np.array_equal(xa, xb) and np.array_equal(va, vb) and np.array_equal(wa, wb)
+    assert wa.min() > 0
+
+
 def test_large_viscosities_accepted():
     """No eta is refused any more: 1e4 x the default viscosities start without error."""
     mat = MAT.replace(eta_slide=1e4 * MAT.eta_slide, eta_roll=1e4 * MAT.eta_roll,
