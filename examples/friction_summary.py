@@ -4,12 +4,10 @@
     granmech sweep examples/friction_sensitivity.toml -o friction
     python3 examples/friction_summary.py friction --figure friction.png
 
-Reads every finished run of the sweep directory (its ``analysis.json`` and,
-for the creep stage, the projectile series of its ``run.h5``) and prints, per
-block and speed, the mean and sample standard deviation over the repeats as
-markdown tables.  The creep stage is the motion after the projectile's speed
-first falls below ``--creep-speed`` (0.2 m/s) until the stop: its duration and
-the depth it adds.
+Reads every finished run of the sweep directory (its ``analysis.json``) and
+prints, per block and speed, the mean and sample standard deviation over the
+repeats as markdown tables; with ``--figure`` the main quantities against the
+crossover of the blocks named "v* ...".
 """
 
 from __future__ import annotations
@@ -20,42 +18,16 @@ import math
 import sys
 from pathlib import Path
 
-import h5py
 import numpy as np
 
 
-#: the grain radius of the sweep's material [m] (the silica default)
-GRAIN_RADIUS = 0.76e-6
-
-
-def creep_stage(run_h5: Path, t_stop: float | None, v_creep: float, radius: float) -> tuple:
-    """(duration [s], depth added [R]) of the motion slower than v_creep before t_stop."""
-    with h5py.File(run_h5, "r") as f:
-        g = f["projectile"]
-        t = g["t"][:]
-        speed = np.sqrt(g["vx"][:] ** 2 + g["vy"][:] ** 2 + g["vz"][:] ** 2)
-        z = g["z"][:]
-    if t_stop is None:
-        t_stop = float(t[-1])
-    slow = np.flatnonzero(speed < v_creep)
-    if len(slow) == 0 or t[slow[0]] >= t_stop:
-        return 0.0, 0.0
-    k0 = slow[0]
-    k1 = int(np.searchsorted(t, t_stop))
-    k1 = min(max(k1, k0), len(t) - 1)
-    return float(t[k1] - t[k0]), float((z[k0] - z[k1]) / radius)
-
-
-def load(sweep: Path, v_creep: float) -> list[dict]:
+def load(sweep: Path) -> list[dict]:
     rows = []
     for a in sorted((sweep / "runs").glob("*/analysis.json")):
         d = json.loads(a.read_text())
         if "analysis" not in d:
             continue
         row = {**d["columns"], **d["analysis"], "task_cpu_s": d.get("task_cpu_s")}
-        dur, dz = creep_stage(a.parent / "run.h5", row.get("t_stop"), v_creep, GRAIN_RADIUS)
-        row["creep_time_us"] = dur * 1e6
-        row["creep_depth_R"] = dz
         w = [row.get(f"energy_{c}") or 0.0 for c in ("normal", "slide", "roll", "twist")]
         tot = sum(w)
         for c, x in zip(("normal", "slide", "roll", "twist"), w):
@@ -80,7 +52,6 @@ TABLES = {
         ("D centre [R]", "penetration_depth_R"), ("D tip [R]", "penetration_depth_tip_R"),
         ("α", "poncelet_alpha"), ("m_p/f [R]", "m_over_f_R"),
         ("v at adhesion onset [m/s]", "adhesion_onset_v"), ("t_stop [µs]", "t_stop_us"),
-        ("creep time [µs]", "creep_time_us"), ("creep depth [R]", "creep_depth_R"),
     ],
     "crater, compaction, ejecta": [
         ("crater diameter [R]", "crater_diameter_R"), ("crater depth [R]", "crater_depth_R"),
@@ -121,7 +92,7 @@ def figure(rows: list[dict], path: Path) -> None:
     scaled = [r for r in rows if r["block"].startswith("v* ")]
     panels = [("penetration_depth_R", "D centre [R]"), ("ejecta_yield", "ejecta yield"),
               ("crater_diameter_R", "crater diameter [R]"), ("share_slide", "sliding share [%]"),
-              ("t_stop_us", "t_stop [µs]"), ("creep_depth_R", "creep depth [R]")]
+              ("t_stop_us", "t_stop [µs]"), ("share_twist", "twisting share [%]")]
     fig, axes = plt.subplots(2, 3, figsize=(12, 6.5), constrained_layout=True)
     for ax, (col, label) in zip(axes.flat, panels):
         for v, mk in ((10.0, "o"), (30.0, "s")):
@@ -148,11 +119,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("sweep", type=Path, help="the sweep's output directory")
     ap.add_argument("--figure", type=Path, help="write the figure here (PNG)")
-    ap.add_argument("--creep-speed", type=float, default=0.2, help="creep below this speed [m/s]")
     a = ap.parse_args(argv)
     spec = json.loads((a.sweep / "spec.json").read_text())
     order = [b["name"] for b in spec["spec"]["grid"]]
-    rows = load(a.sweep, a.creep_speed)
+    rows = load(a.sweep)
     print(f"{len(rows)} runs; CPU time {sum(r['task_cpu_s'] or 0 for r in rows):.0f} s")
     print(tables(rows, order))
     if a.figure:
