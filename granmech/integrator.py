@@ -161,8 +161,9 @@ def _add_i(F, T, D, C, i, r, k, sm, sk):
     [0:3], torques on i [3:6] and on j [6:9], then the dissipative parts --
     normal damping force on i [9:12], sliding force on i [12:15], sliding
     torques on i [15:18] and on j [18:21], rolling torque on i [21:24] (on j
-    its negative).  C (N,) counts the body's contacts.  D (N, 12) collects them per body: normal damping force
-    [0:3], sliding force [3:6], sliding torque [6:9], rolling torque [9:12].
+    its negative).  C (N,) counts the body's contacts.  D (N, 12) collects
+    them per body: normal damping force [0:3], sliding force [3:6], sliding
+    torque [6:9], rolling torque [9:12].
     The twisting torque is not stored: the normal force is central, so the
     torque is the sum of the sliding, rolling and twisting torques, and the
     twisting torque of a body is T - D[6:9] - D[9:12] (:func:`_body_powers`).
