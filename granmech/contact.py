@@ -12,7 +12,7 @@ delta_dot = -(v_i - v_j) . n.  Nothing acts for delta <= 0.
 The kernel parameter vector ``p`` is :meth:`granmech.material.Material.kernel_params`:
 ``p = [M, G, gamma, xi, A, eta_slide, eta_roll, eta_twist, dt]``; with dt = 0 the
 friction laws are the continuous ones, with the time step of the integrator
-their viscosities are limited to what one step can resolve (:func:`limited_viscosity`).
+their viscosities are limited to what one step can resolve (:func:`friction_factor`).
 """
 
 from __future__ import annotations
@@ -93,14 +93,16 @@ def regularised_magnitude(threshold, eta, rate):
 
 
 @njit(cache=True, inline="always")
-def limited_viscosity(eta, dt, k):
-    """The viscosity a friction law uses in one step: min(eta, 1/(dt k)) [kg/s or N m s].
+def friction_factor(threshold, eta, dt, k, rate):
+    """A regularised friction law in one step, as magnitude / rate [kg/s or N m s]:
+    min(threshold, eta_eff rate) / rate with eta_eff = min(eta, 1/(dt k)).
 
     A contact whose relative motion u feels -eta u and whose two bodies give
     it the inverse inertia k loses the fraction eta dt k of u in one explicit
     step.  Up to eta dt k = 1 that is the law itself; beyond it the step would
     reverse u (the chatter of a too stiff viscous branch), so the viscosity is
     limited to 1/(dt k), the one that stops the relative motion in one step.
+    dt = 0 gives the continuous law.
 
     k = Z_i w_i + Z_j w_j, where w is a body's part of the contact's inverse
     effective mass (1/m + a^2/I for sliding, 1/I for rolling and twisting) and
@@ -108,14 +110,6 @@ def limited_viscosity(eta, dt, k):
     each of its contacts, so that the viscous couplings of a body remove at
     most its whole relative motion in one step, whatever their number: the
     update is stable at any eta.  docs/physics.md, "The friction update".
-    """
-    return 1.0 / (dt * k) if eta * dt * k > 1.0 else eta
-
-
-@njit(cache=True, inline="always")
-def friction_factor(threshold, eta, dt, k, rate):
-    """The regularised law min(threshold, eta_eff rate) as magnitude / rate, with
-    eta_eff = :func:`limited_viscosity` (eta, dt, k) [kg/s or N m s].
 
     The force (torque) is -factor times the relative velocity (rotation)
     vector.  One division and no division by zero: eta_eff = e / d with
@@ -155,7 +149,7 @@ def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
     (dx, dy, dz) = x_i - x_j (minimum image) [m]; v, w: velocities [m/s] and
     angular velocities [rad/s] of i and j; ri, rj radii [m]; zmi = Z_i/m_i
     [1/kg] and zii = Z_i/I_i [1/(kg m^2)] (and the same for j) the inertia
-    shares of the friction update (:func:`limited_viscosity`; zero
+    shares of the friction update (:func:`friction_factor`; zero
     for a body held fixed); p the kernel parameter vector.
 
     Returns a tuple of 31 floats:
@@ -182,8 +176,8 @@ def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
     Rolling (SPEC §2.3): w_r = tangential part of (w_i - w_j), torque on i
     -min(D_r, eta_r |w_r|) w_r/|w_r|, opposite on j.  Twisting (SPEC §2.4):
     w_tw = normal part of (w_i - w_j), torque -min(D_t, eta_t |w_tw|) w_tw/|w_tw|.
-    Each eta is the step's :func:`limited_viscosity` (eta itself for dt = 0), see
-    :func:`friction_factor`.
+    Each law is taken in one step by :func:`friction_factor` (the continuous
+    law for dt = 0).
     """
     d2 = dx * dx + dy * dy + dz * dz
     rsum = ri + rj

@@ -417,7 +417,7 @@ def _kick_drift(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, li
 def _inertia_shares(S, C, inv_m, inv_I, i):
     """Body i's inertia shares Z/m [1/kg], Z/I [1/(kg m^2)] from its contact
     count Z = C[i] (at least 1), for the friction update of the next
-    force evaluation (:func:`granmech.contact.limited_viscosity`)."""
+    force evaluation (:func:`granmech.contact.friction_factor`)."""
     z = C[i] if C[i] > 1.0 else 1.0
     S[i, 1] = z * inv_m[i]
     S[i, 2] = z * inv_I[i]

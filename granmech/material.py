@@ -14,7 +14,7 @@ N·m·s.  The crossover rates at delta_equ -- ``v_slide_star`` [m/s],
 seen from the other side (eta = threshold at delta_equ / crossover) and can be
 given instead of the etas (:meth:`Material.replace`).  These are physical
 parameters: the time step does not change the law, and the integrator's
-friction update is stable at any eta (:func:`granmech.contact.limited_viscosity`).
+friction update is stable at any eta (:func:`granmech.contact.friction_factor`).
 """
 
 from __future__ import annotations

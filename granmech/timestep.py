@@ -10,7 +10,7 @@ The default step is ``t_c(v_max) / STEPS_PER_COLLISION`` (0.105 ns for silica
 at 30 m/s), never more than ``T_equ / 50``.  A step above ``t_c/5`` or
 ``T_equ/10`` is refused; above ``t_c/15`` a warning is given.  The friction
 laws set no limit: their viscosities are limited to what one step resolves,
-which is stable at any viscosity (:func:`granmech.contact.limited_viscosity`);
+which is stable at any viscosity (:func:`granmech.contact.friction_factor`);
 the report gives eta*dt/m_eff.
 """
 

@@ -1,4 +1,4 @@
-"""The impact experiment (SPEC §4, issue 4): stopping, conservation, checkpoints, configuration.
+"""The impact experiment (SPEC §4): stopping, conservation, checkpoints, configuration.
 
 All checks are physics or invariants, never the code's own earlier output:
 

@@ -594,7 +594,7 @@ def test_compacted_cluster_stable_at_reduced_eta():
     # no growth: the last samples are not above the early ones (beyond round-off noise)
     assert blocks[-10:, 3].max() <= max(10 * blocks[:5, 3].max(), 1e-9)
     assert not chattering(trace).any()
-    # and the check after single steps (the brief: v after sim.run(1))
+    # and the half-step velocities after single steps (sim.run(1))
     sim.run(1)
     vh, wh = half_step(sim)
     assert np.abs(vh).max() < V_REST and np.abs(wh).max() < W_REST

@@ -49,7 +49,7 @@ import crosscheck  # noqa: E402  (its granmech side and schedule; LAMMPS is not 
 MAT = Material()
 R = MAT.radius
 V_GRAIN = 4.0 / 3.0 * math.pi * R**3
-RTOL = crosscheck.RTOL          # 1e-4, issue 7
+RTOL = crosscheck.RTOL          # 1e-4, the cross-check tolerance
 
 
 # =========================================================================
@@ -137,7 +137,7 @@ def paper_impact(paper_target, tmp_path_factory):
     d = tmp_path_factory.mktemp("paper_impact")
     tg = paper_target
     gio.save_target(d / "target.h5", tg.to_state(), MAT, tg.params, tg.checks)
-    cfg = ImpactConfig(v=V0, t_max=2e-6, dt=1e-10, frame_every=1e-6, ledger_every=1000)  # issue 7's dt
+    cfg = ImpactConfig(v=V0, t_max=2e-6, dt=1e-10, frame_every=1e-6, ledger_every=1000)  # the peer benchmark's dt
     run = setup_impact(d / "target.h5", cfg, d / "run.h5")
     res = run.run()
     return run, res, d / "run.h5"
