@@ -23,6 +23,16 @@ from numba import njit
 
 # indices into the kernel parameter vector
 P_M, P_G, P_GAMMA, P_XI, P_A, P_ETA_S, P_ETA_R, P_ETA_T, P_DT = range(9)
+
+
+@njit(cache=True, inline="always")
+def params_in_registers(p):
+    """The kernel parameter vector as a tuple of its 9 values (same indices):
+    a loop that reads the tuple holds them in registers instead of reloading
+    them from memory it cannot prove unchanged."""
+    return (p[P_M], p[P_G], p[P_GAMMA], p[P_XI], p[P_A], p[P_ETA_S], p[P_ETA_R], p[P_ETA_T], p[P_DT])
+
+
 #: number of dissipation channels: normal damping, sliding, rolling, twisting
 N_CHANNELS = 4
 #: outputs of :func:`pair_interaction` that the integrator adds to the bodies:

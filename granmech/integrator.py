@@ -32,7 +32,7 @@ import time
 import numpy as np
 from numba import njit, prange
 
-from .contact import N_CHANNELS, N_PAIR_RESULTS, pair_interaction, pair_potential
+from .contact import N_CHANNELS, N_PAIR_RESULTS, pair_interaction, pair_potential, params_in_registers
 from .material import Material, ParameterError
 from .neighbors import NeighborList, closer_than, minimum_image
 from .state import ARRAY_FIELDS, State
@@ -106,18 +106,23 @@ def _gather(buf, k, x, v, w, S, i, j, lx, ly):
     return 1 if dx * dx + dy * dy + dz * dz < rs * rs else 0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _pair_block(buf, p):
     """The pair law on the BLK columns of the block buffer (a vectorised loop).
 
     :func:`granmech.contact.pair_interaction` is branch-free, so the compiler
     evaluates BLK pairs in SIMD lanes; columns beyond the filled ones hold
-    stale inputs whose results are never used.
+    stale inputs whose results are never used.  Two things keep the loop
+    vectorisable (a test reads the compiled code): the parameters are copied
+    into registers first (:func:`granmech.contact.params_in_registers`: the
+    compiler cannot prove that p and buf do not overlap), and the numpy error model
+    (the Python one turns each division into a branch raising
+    ZeroDivisionError).
 
-    A called function, not inlined: its six call sites would each carry a
-    copy of the vectorised pair law through LLVM, and a cold compile took
-    twice as long (132 against 72 s); a call per BLK pairs costs nothing
-    measurable (interleaved runs: 0.995, bit-identical)."""
+    A called function, not inlined, so that its six call sites share one
+    compiled copy of the vectorised pair law (a cold compile takes half as long).
+    """
+    q = params_in_registers(p)
     for k in range(BLK):
         r = pair_interaction(buf[0 * BLK + k], buf[1 * BLK + k], buf[2 * BLK + k],
                              buf[3 * BLK + k], buf[4 * BLK + k], buf[5 * BLK + k],
@@ -125,7 +130,7 @@ def _pair_block(buf, p):
                              buf[9 * BLK + k], buf[10 * BLK + k], buf[11 * BLK + k],
                              buf[12 * BLK + k], buf[13 * BLK + k], buf[14 * BLK + k],
                              buf[15 * BLK + k], buf[16 * BLK + k], buf[17 * BLK + k],
-                             buf[18 * BLK + k], buf[19 * BLK + k], buf[20 * BLK + k], p)
+                             buf[18 * BLK + k], buf[19 * BLK + k], buf[20 * BLK + k], q)
         # one store per result, indices literal (a loop over a tuple would not vectorise)
         buf[(NIN + 0) * BLK + k] = r[0]
         buf[(NIN + 1) * BLK + k] = r[1]

@@ -163,3 +163,22 @@ def test_ledger_off_same_trajectory_no_work():
         b.check_energy(1.0)
     e = b.energies()
     assert "total" not in e and e["ke_trans"] == a.energies()["ke_trans"]
+
+
+def test_pair_law_runs_in_simd_lanes():
+    """The block loop of the pair law compiles to vector arithmetic (LLVM
+    ``<n x double>`` divisions and square roots, n >= 2): a change that makes
+    the pair law branch or read memory the compiler cannot prove separate
+    falls back to one pair at a time, about a third slower, with the same
+    results, so only this test notices."""
+    import re
+
+    from granmech import integrator
+
+    blk = integrator._pair_block
+    opts = {k: v for k, v in blk.targetoptions.items() if k not in ("cache", "nopython")}
+    fresh = numba.njit(**opts)(blk.py_func)        # not from the cache: its IR can be read
+    fresh(np.ones(integrator.NROW * integrator.BLK), MAT.kernel_params(dt=1e-10))
+    ir = "\n".join(fresh.inspect_llvm().values())
+    assert re.search(r"fdiv <\d+ x double>", ir), "the pair law's divisions are scalar"
+    assert re.search(r"sqrt\.v\d+f64", ir), "the pair law's square roots are scalar"
