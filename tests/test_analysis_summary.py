@@ -91,7 +91,10 @@ def test_summary_values_and_figures(impact, tmp_path):
     assert len(out["figures"]) == 5
     for p in out["figures"]:
         assert (tmp_path / p.split("/")[-1]).stat().st_size > 10_000
-    assert all(out[k] is not None for k in SUMMARY_KEYS if k not in ("compaction_max", "compaction_width_R"))
+    # the synthetic stop follows one drag law to the end: no creep stage, and the reason says so
+    assert out["creep_onset_v"] is None and out["reasons"]["creep_onset_v"]
+    assert all(out[k] is not None for k in SUMMARY_KEYS
+               if k not in ("compaction_max", "compaction_width_R", "creep_onset_v", "creep_depth_gain_R"))
     assert set(out["reasons"]) <= {k for k, v in out.items() if v is None} | {k for k in out["reasons"]
                                                                              if k.startswith("figure_")}
 

@@ -10,6 +10,8 @@ the analyses do not depend on the run-file format.
 ==========================  ===================================================
 :class:`Stopping`           drag law F = -f|v|^alpha, ballistic window, stop,
                             penetration depth, ballistic prediction (§5.1-5.2)
+:class:`Creep`              the creep stage of the stop: onset, speed, depth
+                            gained, relative to the target
 :class:`Crater`             crater diameter, depth, aspect ratio, volume and the
                             cross-section figure (§5.3)
 :class:`Compaction`         delta phi(z) under the impact point, delta phi_max,
@@ -25,6 +27,7 @@ from ._base import NotComputedError
 from ._geometry import Frame, contact_pairs, local_filling_factor, minimum_image
 from .compaction import Compaction, cylinder_profile, relative_local_compaction
 from .crater import Crater
+from .creep import Creep
 from .ejecta import (K_B, Ejecta, EjectaDistributions, EjectaSample, contact_clusters, fit_maxwell_lsq,
                      fit_maxwell_mle, fit_thompson_lsq, fit_thompson_mle, fit_yield_linear, log_histogram,
                      maxwell_energy_pdf, sample_maxwell_energy, sample_thompson, select_ejecta, thompson_cdf,
@@ -37,7 +40,7 @@ from .summary import SUMMARY_KEYS, analyze_arrays, impact_axis
 
 __all__ = [
     "NotComputedError", "Frame", "contact_pairs", "local_filling_factor", "minimum_image",
-    "Compaction", "cylinder_profile", "relative_local_compaction", "Crater",
+    "Compaction", "cylinder_profile", "relative_local_compaction", "Crater", "Creep",
     "K_B", "Ejecta", "EjectaDistributions", "EjectaSample", "contact_clusters", "fit_maxwell_lsq",
     "fit_maxwell_mle", "fit_thompson_lsq", "fit_thompson_mle", "fit_yield_linear", "log_histogram",
     "maxwell_energy_pdf", "sample_maxwell_energy", "sample_thompson", "select_ejecta", "thompson_cdf",

@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from ..io import open_run, read_box, read_dict_attrs, read_frame, read_material
+from ..state import PROJECTILE
+from ._geometry import Frame
 from .summary import analyze_arrays
 
 #: keys taken from the run's own result
@@ -41,6 +43,16 @@ def load_run(path: str | Path) -> dict:
             "material": material, "box": box, "first": first, "last": last, "complete": complete}
 
 
+def _free_target_mass(run: dict, cfg: dict) -> float | None:
+    """The mass of everything but the projectile [kg] when the target is free (no
+    gravity, nothing held: its momentum is what the projectile lost), else None."""
+    if cfg.get("gravity", 0.0) != 0.0 or cfg.get("hold_bottom_R", 0.0) != 0.0:
+        return None
+    first = Frame.coerce(run["first"])
+    m = first.masses(run["material"].density)
+    return float(np.sum(m[first.types != PROJECTILE]))
+
+
 def analyze_run(path: str | Path, figures_dir: str | Path | None = None) -> dict:
     """Every analysis of one run file as a flat dict (see :data:`SUMMARY_KEYS`)."""
     run = load_run(path)
@@ -51,7 +63,8 @@ def analyze_run(path: str | Path, figures_dir: str | Path | None = None) -> dict
                          float(res["projectile_mass"]), v0, ledger=run["ledger"], E_th=float(cfg["E_th"]),
                          figures_dir=figures_dir, density=run["material"].density,
                          stopping={"plateau_depth_R": cfg["plateau_depth_R"],
-                                   "plateau_window": cfg["plateau_window"]})
+                                   "plateau_window": cfg["plateau_window"]},
+                         creep={"target_mass": _free_target_mass(run, cfg)})
     reasons = out.setdefault("reasons", {})
     for k in RUN_STOP_KEYS:
         out[f"analysis_{k}"] = out.get(k)

@@ -1,6 +1,7 @@
 """All analyses of one impact run from plain arrays, as one flat dict (the results table row).
 
 :func:`analyze_arrays` runs :class:`~granmech.analysis.stopping.Stopping`,
+:class:`~granmech.analysis.creep.Creep`,
 :class:`~granmech.analysis.crater.Crater`,
 :class:`~granmech.analysis.compaction.Compaction`,
 :class:`~granmech.analysis.ejecta.Ejecta` and
@@ -21,6 +22,7 @@ from ..material import SILICA, ParameterError
 from ._geometry import Frame
 from .compaction import Compaction
 from .crater import Crater
+from .creep import CREEP_KEYS, Creep
 from .ejecta import Ejecta
 from .energy import EnergyBudget
 from .figures import save
@@ -37,6 +39,8 @@ SUMMARY_KEYS = {
     "poncelet_alpha_err": "-",
     "poncelet_f": "kg m^(1-alpha) s^(alpha-2)",
     "m_over_f": "m (alpha = 2 fit)",
+    "creep_onset_v": "m/s (relative to the target; None: no creep stage)",
+    "creep_depth_gain_R": "R",
     "crater_diameter_R": "R",
     "crater_depth_R": "R",
     "crater_aspect_ratio": "- (depth/diameter)",
@@ -78,7 +82,8 @@ def analyze_arrays(projectile: dict, first, last, lx: float, ly: float, z_surfac
                    R_p: float, m_p: float, v0: float, ledger: dict | None = None, E_th: float = 1e-16, *,
                    axis: tuple | None = None, figures_dir: str | Path | None = None, figure_format: str = "png",
                    density: float = SILICA.density, strict: bool = False, stopping: dict | None = None,
-                   crater: dict | None = None, compaction: dict | None = None, ejecta: dict | None = None) -> dict:
+                   crater: dict | None = None, compaction: dict | None = None, ejecta: dict | None = None,
+                   creep: dict | None = None) -> dict:
     """Every measurement of one impact (SPEC §5) as a flat, JSON-serialisable dict.
 
     Parameters (SI)
@@ -96,7 +101,9 @@ def analyze_arrays(projectile: dict, first, last, lx: float, ly: float, z_surfac
     axis : impact axis (x0, y0) [m] (default: the projectile in the first frame)
     figures_dir : if given, every figure is written there; the paths are in ``figures``
     strict : re-raise errors of an analysis (default: record them in ``reasons``)
-    stopping, crater, compaction, ejecta : extra keyword options of each analysis
+    stopping, crater, compaction, ejecta, creep : extra keyword options of each analysis
+        (``creep={"target_mass": M}`` [kg] measures the creep against a free target's
+        centre of mass; without it, in the lab frame)
 
     Returns the keys of :data:`SUMMARY_KEYS` and every other scalar result of the
     analyses, plus ``reasons`` {key: why it is None}, ``impact_axis`` [m] and
@@ -131,6 +138,9 @@ def analyze_arrays(projectile: dict, first, last, lx: float, ly: float, z_surfac
         lambda: Stopping(m_p, R, R_p, z_surface, E_th, v0, **(stopping or {})).compute(
             projectile["t"], projectile["z"], v=_speed(projectile), vz=projectile.get("vz"),
             ke=projectile.get("ke")))
+    run("creep", list(CREEP_KEYS),
+        lambda: Creep(m_p, R, z_surface, **(creep or {})).compute(
+            projectile["t"], projectile["z"], -v0, t_start=out.get("adhesion_onset_t"), t_end=out.get("t_stop")))
     run("crater", [k for k in SUMMARY_KEYS if k.startswith("crater")],
         lambda: Crater(R, z_surface, **(crater or {})).compute(last, lx, ly, ax, initial=first))
     comp = dict(compaction or {})
@@ -156,6 +166,8 @@ def analyze_arrays(projectile: dict, first, last, lx: float, ly: float, z_surfac
         names = {"stopping": "stopping", "crater": "crater_section", "compaction": "compaction",
                  "ejecta": "ejecta", "energy": "energy_budget"}
         for name, obj in figs.items():
+            if name not in names:        # an analysis without a figure
+                continue
             try:
                 written.append(save(obj.figure(), d / f"{names[name]}.{figure_format}"))
             except Exception as exc:  # noqa: BLE001
