@@ -194,6 +194,30 @@ def test_momentum_of_projectile_and_grains_conserved(main_run):
     assert (s.mass[g] * s.v[g, 2]).sum() < -0.3 * p0
 
 
+def test_target_drift_follows_from_the_projectile_series(main_run):
+    """The creep analysis measures the projectile against the target's centre
+    of mass computed from the projectile's own series (momentum conservation
+    of a free target, :func:`granmech.analysis.creep.relative_height`): the
+    grains' centre of mass in the stored frames moves by exactly that much."""
+    from granmech.analysis.creep import relative_height
+    from granmech.analysis.runfile import analyze_run
+
+    run, _, out = main_run
+    frames = [gio.read_frame(out, "first"), gio.read_frame(out, "last")]
+    times = gio.frame_times(out)
+    com = []
+    for f in frames:
+        g = f.types == GRAIN
+        com.append(float((f.mass[g] * f.x[g, 2]).sum() / f.mass[g].sum()))
+    M = float(frames[0].mass[frames[0].types == GRAIN].sum())
+    t, z = np.asarray(run.series["t"]), np.asarray(run.series["z"])
+    drift = z - relative_height(t, z, -V0, M_PROJ, M)
+    predicted = np.interp(times[-1], t, drift) - np.interp(times[0], t, drift)
+    assert abs(predicted) > 0.05 * R                     # the target did move
+    assert com[1] - com[0] == pytest.approx(predicted, rel=1e-6)
+    assert analyze_run(out)["creep_frame"] == "target centre of mass"
+
+
 # =========================================================================
 # 3. energy ledger
 # =========================================================================
