@@ -98,3 +98,16 @@ def test_no_range_without_an_adhesion_onset():
 def test_bad_parameters_refused(kw, unit):
     with pytest.raises(ParameterError, match=unit):
         Creep(M_P, R, Z_SURF, **kw)
+
+
+def test_figure_draws_the_fit_and_the_onset(tmp_path):
+    from granmech.analysis.figures import save
+
+    t, z, _, _ = _stop()
+    c = Creep(M_P, R, Z_SURF, target_mass=M_T).compute(t, z, -V0, t_start=T0)
+    ax = c.figure().axes[0]
+    labels = [ln.get_label() for ln in ax.get_lines()]
+    assert "two-line fit of ln s" in labels and any(lab.startswith("creep onset") for lab in labels)
+    assert (tmp_path / save(c.figure(), tmp_path / "creep.png")).stat().st_size > 10_000
+    empty = Creep(M_P, R, Z_SURF).compute(t, z, -V0, t_start=None).figure()
+    assert empty.axes[0].texts                      # says why there is nothing to draw

@@ -88,7 +88,7 @@ def test_summary_values_and_figures(impact, tmp_path):
     assert out["ejecta_thompson_U"] > 0 and out["ejecta_maxwell_T"] > 0
     assert out["energy_balance_residual"] == pytest.approx(0.0, abs=1e-12)
     assert out["impact_axis"] == pytest.approx(list(AXIS))
-    assert len(out["figures"]) == 5
+    assert len(out["figures"]) == 6
     for p in out["figures"]:
         assert (tmp_path / p.split("/")[-1]).stat().st_size > 10_000
     # the synthetic stop follows one drag law to the end: no creep stage, and the reason says so

@@ -39,6 +39,7 @@ import numpy as np
 
 from ..material import ParameterError
 from ._base import Analysis, positive, result
+from .figures import COLORS, US, new_figure, note
 
 #: candidate break times scanned between the ends of the fitted range
 N_BREAKS = 400
@@ -134,12 +135,17 @@ class Creep(Analysis):
         if t.shape != z.shape or t.ndim != 1:
             raise ParameterError(f"t and z must be 1-d arrays of one length, got {t.shape} and {z.shape}")
         self._set("creep_frame", "target centre of mass" if self.target_mass is not None else "lab")
+        self._set("fit", None, "no fit", scalar=False)
+        self._set("range", None, "no range", scalar=False)
         if t_start is None:
             self._unset(CREEP_KEYS, "no adhesion onset: no range to search for a creep stage")
             return self
         t_end = float(t[-1]) if t_end is None else min(float(t_end), float(t[-1]))
         h = relative_height(t, z, float(v0z), self.m_p, self.target_mass)
         s = centred_speed(t, h, self.smooth)
+        self._set("t", t, scalar=False)
+        self._set("speed", s, scalar=False)
+        self._set("range", (float(t_start), t_end), scalar=False)
         sel = (t >= t_start) & (t <= t_end) & np.isfinite(s)
         pos = sel & (s > 0)
         if sel.sum() < 4 * MIN_SIDE:
@@ -158,6 +164,7 @@ class Creep(Analysis):
         if fit is None:
             self._unset(CREEP_KEYS, "the range from the adhesion onset to the end is shorter than the smoothing")
             return self
+        self._set("fit", fit, scalar=False)
         k1, k2 = -fit["slope_before"], -fit["slope_after"]
         if not (k1 > 0 and k2 < k1 / self.min_ratio and k2 >= -k1 / self.min_ratio):
             self._unset(CREEP_KEYS, f"no creep stage: the speed's decay rate goes from {k1:.3g} to {k2:.3g} 1/s "
@@ -178,3 +185,35 @@ class Creep(Analysis):
                   "the relative speed does not decay after the break (constant or growing)")
         self._set("creep_log_rms", fit["rms"])
         return self
+
+    def figure(self):
+        """The relative speed s(t) (log scale) from the adhesion onset on, the
+        two-line fit of ln s, the creep onset and the end of the range."""
+        self._get_check()
+        fig, ax = new_figure(1, 1, width=6.5, height=4.2)
+        rng = self._get("range")
+        if rng is None:
+            note(ax, "no range: " + self.reasons.get("creep_onset_t", "")[:80])
+            return fig
+        t, s = self._get("t"), self._get("speed")
+        t0, t1 = rng
+        show = (t >= t0 - 1e-6) & np.isfinite(s) & (s > 0)
+        ax.semilogy(t[show] * US, s[show], ".", color="0.55", ms=1.2, label=f"relative speed ({self._get('creep_frame')})")
+        fit = self._get("fit")
+        if fit is not None:
+            tb = fit["t_break"]
+            tf = np.linspace(t0, t1, 400)
+            ln = fit["y_break"] + np.where(tf < tb, fit["slope_before"], fit["slope_after"]) * (tf - tb)
+            ax.semilogy(tf * US, np.exp(ln), "-", color=COLORS["fit"], lw=1.6, label="two-line fit of ln s")
+            on = self._get("creep_onset_t")
+            if on is not None:
+                ax.axvline(on * US, color=COLORS["onset"], ls="--", lw=1.0,
+                           label=f"creep onset {on * US:.3g} µs, {self._get('creep_onset_v'):.3g} m/s")
+            else:
+                ax.set_title(self.reasons.get("creep_onset_t", "")[:90], fontsize=7.5)
+        ax.axvline(t0 * US, color=COLORS["window"], ls=":", lw=1.0, label="adhesion onset")
+        ax.axvline(t1 * US, color=COLORS["stop"], ls=":", lw=1.0, label="end (stop or data)")
+        ax.set_xlabel("t [µs]")
+        ax.set_ylabel(f"downward speed, {self.smooth * US:g} µs window [m/s]")
+        ax.legend(loc="upper right")
+        return fig

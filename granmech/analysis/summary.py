@@ -163,11 +163,9 @@ def analyze_arrays(projectile: dict, first, last, lx: float, ly: float, z_surfac
     written = []
     if figures_dir is not None:
         d = Path(figures_dir)
-        names = {"stopping": "stopping", "crater": "crater_section", "compaction": "compaction",
+        names = {"stopping": "stopping", "creep": "creep", "crater": "crater_section", "compaction": "compaction",
                  "ejecta": "ejecta", "energy": "energy_budget"}
         for name, obj in figs.items():
-            if name not in names:        # an analysis without a figure
-                continue
             try:
                 written.append(save(obj.figure(), d / f"{names[name]}.{figure_format}"))
             except Exception as exc:  # noqa: BLE001
