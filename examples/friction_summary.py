@@ -16,6 +16,7 @@ import argparse
 import json
 import math
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -119,9 +120,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("sweep", type=Path, help="the sweep's output directory")
     ap.add_argument("--figure", type=Path, help="write the figure here (PNG)")
+    ap.add_argument("--order", type=Path, help="a sweep TOML file whose blocks give the row order "
+                    "(default: the sweep directory's last spec)")
     a = ap.parse_args(argv)
-    spec = json.loads((a.sweep / "spec.json").read_text())
-    order = [b["name"] for b in spec["spec"]["grid"]]
+    if a.order is not None:
+        order = [b["name"] for b in tomllib.loads(a.order.read_text())["grid"]]
+    else:
+        spec = json.loads((a.sweep / "spec.json").read_text())
+        order = [b["name"] for b in spec["spec"]["grid"]]
     rows = load(a.sweep)
     print(f"{len(rows)} runs; CPU time {sum(r['task_cpu_s'] or 0 for r in rows):.0f} s")
     print(tables(rows, order))
