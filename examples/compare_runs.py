@@ -70,7 +70,7 @@ def table(names: list[str], runs: list[dict]) -> str:
     for n, d in zip(names, runs):
         why = d.get("reasons", {}).get("creep_onset_t")
         if why:
-            out.append(f"\n{n}: no creep stage: {why}")
+            out.append(f"\n{n}, creep: {why}")
     return "\n".join(out)
 
 
