@@ -19,16 +19,16 @@ porous target may go on sinking slowly for many microseconds (docs/analysis.md,
   break t_b (a hinge, least squares, t_b scanned over the range): the decay
   rates before and after the break are k_1 = -slope_1 and k_2 = -slope_2.
   The break is a creep onset when the decay slows at least ``min_ratio``
-  (default 3) times there (k_2 < k_1 / min_ratio) and the speed still
-  falls or stays (k_2 >= -k_1 / min_ratio); otherwise there is no creep
-  stage and the results are None with the reason.
+  (default 3) times there (k_2 < k_1 / min_ratio) and the speed does not
+  grow faster than that afterwards (k_2 >= -k_1 / min_ratio); otherwise
+  there is no creep stage and the results are None with the reason.
 
 Results: ``creep_onset_t`` [s], ``creep_onset_v`` [m/s] (the fitted speed at
 the break), ``creep_onset_depth_R`` [R], ``creep_depth_gain_R`` (the depth
 gained from the break to the end) [R], ``creep_duration`` [s],
 ``creep_mean_speed`` [m/s] (gain over duration), ``creep_efold_before`` and
-``creep_efold_after`` (1/k_1, 1/k_2) [s], ``creep_frame`` ("target centre of
-mass" or "lab").
+``creep_efold_after`` (1/k_1, 1/k_2) [s], ``creep_log_rms`` (rms of the fit
+of ln s), ``creep_frame`` ("target centre of mass" or "lab").
 """
 
 from __future__ import annotations
