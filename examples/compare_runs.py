@@ -16,6 +16,7 @@ import json
 import sys
 from pathlib import Path
 
+from friction_summary import add_dissipation_shares     # examples/friction_summary.py, beside this file
 from granmech.analysis.runfile import analyze_run
 
 #: (row label, analysis key or keys joined by " / ", scale to the label's unit; None: text)
@@ -45,12 +46,7 @@ KEYS = [
 
 def load(path: str) -> dict:
     p = Path(path)
-    d = json.loads(p.read_text()) if p.suffix == ".json" else analyze_run(p)
-    w = sum(d.get(f"energy_{c}") or 0.0 for c in ("normal", "slide", "roll", "twist"))
-    for c, key in (("normal", "share_normal"), ("slide", "share_slide"), ("roll", "share_roll"),
-                   ("twist", "share_twist")):
-        d[key] = 100.0 * d[f"energy_{c}"] / w if w > 0 and d.get(f"energy_{c}") is not None else None
-    return d
+    return add_dissipation_shares(json.loads(p.read_text()) if p.suffix == ".json" else analyze_run(p))
 
 
 def fmt(v, scale) -> str:

@@ -22,6 +22,15 @@ from pathlib import Path
 import numpy as np
 
 
+def add_dissipation_shares(row: dict) -> dict:
+    """``share_<channel>``: each channel's part of the dissipated work [%] (NaN if none)."""
+    w = [row.get(f"energy_{c}") or 0.0 for c in ("normal", "slide", "roll", "twist")]
+    tot = sum(w)
+    for c, x in zip(("normal", "slide", "roll", "twist"), w):
+        row[f"share_{c}"] = 100.0 * x / tot if tot > 0 else math.nan
+    return row
+
+
 def load(sweep: Path) -> list[dict]:
     rows = []
     for a in sorted((sweep / "runs").glob("*/analysis.json")):
@@ -29,10 +38,7 @@ def load(sweep: Path) -> list[dict]:
         if "analysis" not in d:
             continue
         row = {**d["columns"], **d["analysis"], "task_cpu_s": d.get("task_cpu_s")}
-        w = [row.get(f"energy_{c}") or 0.0 for c in ("normal", "slide", "roll", "twist")]
-        tot = sum(w)
-        for c, x in zip(("normal", "slide", "roll", "twist"), w):
-            row[f"share_{c}"] = 100.0 * x / tot if tot > 0 else math.nan
+        add_dissipation_shares(row)
         row["t_stop_us"] = (row.get("t_stop") or math.nan) * 1e6
         row["thompson_U_1e16"] = (row.get("ejecta_thompson_U") or math.nan) * 1e16
         rows.append(row)
