@@ -1,4 +1,4 @@
-"""Independent reference for the head-on grain-grain collision of SPEC §2.1.
+"""Independent reference for the head-on grain-grain collision of docs/model.md §2.1.
 
 A third opinion next to granmech and LAMMPS: the normal equation of motion of
 two equal grains, integrated as an ODE with an adaptive high-order integrator
@@ -38,7 +38,7 @@ class Params:
     poisson_ratio: float = 0.17
     gamma: float = 0.05
     A: float = 3e-10
-    clip: bool = True   # SPEC: max{0, Hertz + damping}; False: LAMMPS dmt (unclipped)
+    clip: bool = True   # granmech: max{0, Hertz + damping}; False: LAMMPS dmt (unclipped)
 
     @property
     def mass(self) -> float:

@@ -2,7 +2,7 @@
 """Physics cross-check of granmech against LAMMPS (issue 7, item 2).
 
 A head-on grain-grain collision with friction off (Hertz + DMT + viscoelastic
-damping, SPEC §2.1), in three independent codes:
+damping, docs/model.md §2.1), in three independent codes:
 
 * granmech: :func:`granmech.collide.collide` (the full engine), run here;
 * LAMMPS: ``pair_style granular`` through ``benchmarks/lammps_collide.py``,

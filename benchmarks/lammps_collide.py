@@ -9,11 +9,11 @@ otherwise: no numpy, no granmech.
     benchmarks/.venv-lammps/bin/python benchmarks/lammps_collide.py --model spec --json out.json
     python3 benchmarks/lammps_collide.py --model dmt --gamma 0.05 --A 3e-10 --dt 1e-12
 
-Two LAMMPS models of SPEC §2.1 (force on i along n, overlap delta, rate delta_dot)::
+Two LAMMPS models of docs/model.md §2.1 (force on i along n, overlap delta, rate delta_dot)::
 
-    SPEC:  F_n = max{0, (4/3) M sqrt(R_red delta) (delta + A delta_dot)} - 4 pi R_red gamma
+    granmech:  F_n = max{0, (4/3) M sqrt(R_red delta) (delta + A delta_dot)} - 4 pi R_red gamma
 
-``--model spec`` (exact SPEC law, the cross-check model)
+``--model spec`` (exact granmech law, the cross-check model)
     ``pair_style hybrid/overlay granular table``:
     ``hertz/material E eta_n0 nu`` + ``damping viscoelastic`` + ``limit_damping``
     gives max{0, Hertz + damping}; the constant DMT pull-off -f_adh for r < R_i+R_j
@@ -29,14 +29,14 @@ Two LAMMPS models of SPEC §2.1 (force on i along n, overlap delta, rate delta_d
 Parameter mapping (checked in the LAMMPS source, GRANULAR/gran_sub_mod_*.cpp):
 
 * Hertz: LAMMPS k = (4/3) E_eff, E_eff = mix_stiffnessE(E,E,nu,nu)
-  = 1/((1-nu^2)/E + (1-nu^2)/E) = E/(2(1-nu^2)) = SPEC's M, and F = k a delta,
+  = 1/((1-nu^2)/E + (1-nu^2)/E) = E/(2(1-nu^2)) = granmech's M, and F = k a delta,
   a = sqrt(R_eff delta), R_eff = R_i R_j/(R_i+R_j) = R_red.  So pass E = Y, nu.
-* Adhesion: LAMMPS dmt F_pulloff = 4 pi cohesion R_eff, so cohesion = SPEC's gamma
+* Adhesion: LAMMPS dmt F_pulloff = 4 pi cohesion R_eff, so cohesion = granmech's gamma
   (0.05 J/m^2) gives f_adh = 4 pi R_red gamma exactly.  (LAMMPS calls cohesion the
-  "surface energy"; SPEC's gamma is twice the specific surface energy; the
+  "surface energy"; granmech's gamma is twice the specific surface energy; the
   formulas are the same, only the names differ.)
 * Damping: LAMMPS viscoelastic F_damp = -eta_n0 * m_eff * a * v_nn, v_nn = (v_i-v_j).n
-  = -delta_dot, m_eff = m_i m_j/(m_i+m_j).  SPEC: (4/3) M a A delta_dot.  So
+  = -delta_dot, m_eff = m_i m_j/(m_i+m_j).  granmech: (4/3) M a A delta_dot.  So
   eta_n0 = (4/3) M A / m_eff  [1/(m s)], per type pair (m_eff is a pair property).
 
 Measured: restitution = outgoing / incoming relative normal speed; contact time =
@@ -77,7 +77,7 @@ def _reexec_in_venv() -> None:
 
 # --------------------------------------------------------------------- model
 class Grain:
-    """SPEC §1 silica defaults, SI."""
+    """docs/model.md §1 silica defaults, SI."""
 
     def __init__(self, radius=0.76e-6, density=2000.0, youngs_modulus=54e9, poisson_ratio=0.17,
                  gamma=0.05, A=3e-10):
@@ -107,7 +107,7 @@ class Grain:
 
     @property
     def eta_n0(self):
-        """LAMMPS viscoelastic damping coefficient giving SPEC's (4/3) M a A delta_dot."""
+        """LAMMPS viscoelastic damping coefficient giving granmech's (4/3) M a A delta_dot."""
         return 4.0 / 3.0 * self.M * self.A / self.m_eff
 
     def hertz_time(self, v):
@@ -278,7 +278,7 @@ def run_table(g: Grain, speeds=SPEEDS, dt=1e-12, model="spec", sticking=True, re
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", choices=("spec", "dmt"), default="spec")
-    ap.add_argument("--gamma", type=float, default=0.05, help="J/m^2 (SPEC gamma = LAMMPS cohesion)")
+    ap.add_argument("--gamma", type=float, default=0.05, help="J/m^2 (granmech gamma = LAMMPS cohesion)")
     ap.add_argument("--A", type=float, default=3e-10, help="viscoelastic time [s]")
     ap.add_argument("--dt", type=float, default=1e-12, help="time step [s]")
     ap.add_argument("--speeds", type=float, nargs="*", default=list(SPEEDS))

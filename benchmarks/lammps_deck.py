@@ -3,7 +3,7 @@
 
 The peer benchmark of issue 7: the same bodies (grains, type 1, and the
 radius-3R projectile, type 2) in LAMMPS from PyPI with the closest built-in
-model to SPEC §2, run on 2 MPI ranks; the log's loop time and time breakdown
+model to docs/model.md §2, run on 2 MPI ranks; the log's loop time and time breakdown
 give LAMMPS' throughput in grain-steps/s (bodies x steps / loop time, the
 projectile counted as a body as granmech's ``grain_steps_per_s`` does).
 
@@ -15,37 +15,37 @@ delta_equ)::
 
     python3 benchmarks/lammps_deck.py --n 5000 --steps 2000 --np 2
 
-Model mapping (SPEC §2 -> ``pair_style granular``; per type pair, with that
+Model mapping (docs/model.md §2 -> ``pair_style granular``; per type pair, with that
 pair's R_red and m_eff; checked in LAMMPS' GRANULAR/gran_sub_mod_*.cpp)
 ------------------------------------------------------------------------
 normal  ``dmt E=Y eta_n0 nu cohesion=gamma``, ``damping viscoelastic``:
     Hertz (4/3) E_eff a delta with E_eff = E/(2(1-nu^2)) = M, pull-off
-    4 pi gamma R_eff = f_adh; damping eta_n0 m_eff a delta_dot equals SPEC's
+    4 pi gamma R_eff = f_adh; damping eta_n0 m_eff a delta_dot equals granmech's
     (4/3) M a A delta_dot for eta_n0 = (4/3) M A / m_eff.  Exact, except that
     LAMMPS does not clip Hertz + damping at zero (``limit_damping`` is refused
     with a cohesive model), so at the end of each rebound, where
-    delta + A delta_dot < 0, LAMMPS pulls harder than SPEC (restitution 0.3-2 %
+    delta + A delta_dot < 0, LAMMPS pulls harder than granmech (restitution 0.3-2 %
     lower, see README).
 sliding ``tangential linear_nohistory x_gamma_t mu_s``: |F_t| =
     min(mu_s Fncrit, x_gamma_t eta_n0 m_eff a |v_t|), Fncrit = Hertz + f_adh
-    (DMT), v_t with the same rotation terms as SPEC.  SPEC: min(G pi a^2/2,
+    (DMT), v_t with the same rotation terms as granmech.  granmech: min(G pi a^2/2,
     eta_slide |v_t|).  Matched at delta_equ (Fncrit = 2 f_adh):
     mu_s = G pi a_equ^2/2 / (2 f_adh) (= 13.8 for silica grain pairs),
     x_gamma_t = eta_slide / (eta_n0 m_eff a_equ).  Elsewhere the LAMMPS
     threshold is (Hertz + f_adh) mu_s instead of ~delta, and its viscous
     coefficient grows as a = sqrt(R_red delta) instead of being constant.
     LAMMPS' contact point for the torque is R_i - delta/2 from i (the same
-    as SPEC's a_i for equal radii; also angular-momentum conserving), and its
+    as granmech's a_i for equal radii; also angular-momentum conserving), and its
     v_t uses the lever arms R_i, R_j (granmech: a_i, a_j; O(delta/R)).
 rolling ``rolling sds k_r gamma_r mu_r``: torque R_eff n x F_r, F_r =
     -k_r xi_r - gamma_r v_rl capped at mu_r Fncrit, v_rl = R_eff (w_i - w_j) x n
-    (the same rolling velocity as SPEC).  SPEC: min(2 f_adh xi, eta_roll
+    (the same rolling velocity as granmech).  granmech: min(2 f_adh xi, eta_roll
     |w_r|), no spring.  gamma_r = eta_roll / R_eff^2, mu_r = xi / R_eff (cap =
     2 f_adh xi at delta_equ).  LAMMPS needs k_r > 0 (it divides by it):
     k_r = 2 f_adh / R_eff, the Dominik & Tielens picture in which the torque
     reaches its cap after a rolling displacement xi.
 twisting ``twisting sds k_t gamma_t mu_t``: torque -k_t theta - gamma_t w_tw
-    capped at mu_t Fncrit.  SPEC: min(G a^3/(3 pi), eta_twist |w_tw|).
+    capped at mu_t Fncrit.  granmech: min(G a^3/(3 pi), eta_twist |w_tw|).
     gamma_t = eta_twist, mu_t = G a_equ^3/(3 pi) / (2 f_adh), k_t (> 0
     needed) = cap / (xi / a_equ), i.e. the cap is reached when the rim of the
     contact has slipped by xi.  (``twisting marshall`` derives its spring from
@@ -102,7 +102,7 @@ def material_from_granmech(mat) -> Silica:
 
 
 def default_material() -> Silica:
-    """granmech's default material (SPEC §1 and its friction regularisation)."""
+    """granmech's default material (docs/model.md §1 and its friction regularisation)."""
     from granmech.material import Material
 
     return material_from_granmech(Material())
@@ -209,7 +209,7 @@ def write_input(path: str, data_file: str, mat: Silica, radii, masses, types, st
     R = min(rr for rr, _ in kinds.values())
     skin = 0.15 * R if skin is None else skin
     lines = [
-        "# granmech peer benchmark: closest LAMMPS built-in model to SPEC §2 (see lammps_deck.py)",
+        "# granmech peer benchmark: closest LAMMPS built-in model to docs/model.md §2 (see lammps_deck.py)",
         "units si", "atom_style sphere", "dimension 3", f"boundary p p {zboundary}",
         "comm_modify vel yes",
         *([f"processors {processors}"] if processors else []),

@@ -221,7 +221,7 @@ def target(phi: float = typer.Option(..., "--phi", help="filling factor (paper: 
            settle: int = typer.Option(0, "--settle", help="steps of the settling check (0 = none)"),
            quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
            json_out: bool = typer.Option(False, "--json", help="print the checks as JSON")):
-    """Build a porous target (SPEC §3) and write it to an HDF5 file."""
+    """Build a porous target (docs/model.md §3) and write it to an HDF5 file."""
     from tqdm import tqdm
 
     from .io import save_target
@@ -379,7 +379,7 @@ def impact(target_file: Optional[Path] = typer.Argument(None, help="target HDF5 
            overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing run file"),
            quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
            json_out: bool = typer.Option(False, "--json", help="print the result as JSON")):
-    """Shoot the projectile into a target (SPEC §4): to the stop and beyond."""
+    """Shoot the projectile into a target (docs/model.md §4): to the stop and beyond."""
     from .config import ImpactConfig
     from .impact import ImpactRun, setup_impact
 

@@ -1,4 +1,4 @@
-"""Two-body collisions: restitution, contact time, sticking (SPEC §2.5, "A").
+"""Two-body collisions: restitution, contact time, sticking (docs/model.md §2.5, "A").
 
 A grain hits a grain (or the radius-3R projectile) at relative speed v, run with
 the full engine (:class:`granmech.integrator.Simulation`).  The contact time is

@@ -1,10 +1,10 @@
-"""Validated configuration of an impact run (flags or a TOML file; SPEC §4).
+"""Validated configuration of an impact run (flags or a TOML file; docs/model.md §4).
 
 Every key has a type, a unit, a default and a range.  A TOML file holds the
 keys at top level and, optionally, a ``[material]`` table overriding fields of
 the target's material (A, the friction viscosities or their crossover rates
 v_slide_star [m/s], omega_roll_star, omega_twist_star [rad/s]; gamma must equal the
-target's: a target is built for one gamma, SPEC §3).  Unknown keys and
+target's: a target is built for one gamma, docs/model.md §3).  Unknown keys and
 out-of-range values are errors whose message names the key and its unit.
 
 Example ``run.toml``::

@@ -1,7 +1,7 @@
 """The pair law of adhesive grains: small compiled functions, one per term.
 
 Ringl & Urbassek, Comput. Phys. Commun. 183, 986 (2012); the terms and
-conventions are those of SPEC §2.  Every function takes plain scalars (and
+conventions are those of docs/model.md §2.  Every function takes plain scalars (and
 returns scalars or tuples of scalars), so that another backend (a GPU kernel)
 can reuse the same formulas.  SI units throughout.
 
@@ -50,13 +50,13 @@ def reduced_radius(ri, rj):
 
 @njit(cache=True, inline="always")
 def adhesion_force(rred, gamma):
-    """DMT adhesion f_adh = 4 pi R_red gamma [N] (SPEC §2.1)."""
+    """DMT adhesion f_adh = 4 pi R_red gamma [N] (docs/model.md §2.1)."""
     return 4.0 * math.pi * rred * gamma
 
 
 @njit(cache=True, inline="always")
 def normal_force(delta, delta_dot, rred, M, A, f_adh):
-    """Normal force on i along n [N] (SPEC §2.1, Brilliantov et al. PRE 53, 5382 (1996)).
+    """Normal force on i along n [N] (docs/model.md §2.1, Brilliantov et al. PRE 53, 5382 (1996)).
 
     F_n = max{0, (4/3) M sqrt(R_red delta) (delta + A delta_dot)} - f_adh.
 
@@ -93,7 +93,7 @@ def adhesive_energy(delta, f_adh):
 
 @njit(cache=True, inline="always")
 def regularised_magnitude(threshold, eta, rate):
-    """Magnitude of a regularised friction law, min(threshold, eta * rate) (SPEC §2.5).
+    """Magnitude of a regularised friction law, min(threshold, eta * rate) (docs/model.md §2.5).
 
     ``rate`` >= 0 is the size of the relative motion (m/s or rad/s); ``eta`` is
     physical (kg/s or N m s), so the law does not depend on the time step.
@@ -135,26 +135,26 @@ def friction_factor(threshold, eta, dt, k, rate):
 
 @njit(cache=True, inline="always")
 def sliding_threshold(a, G):
-    """Saturated sliding force f_slide = G pi a^2 / 2 [N] (SPEC §2.2)."""
+    """Saturated sliding force f_slide = G pi a^2 / 2 [N] (docs/model.md §2.2)."""
     return 0.5 * G * math.pi * a * a
 
 
 @njit(cache=True, inline="always")
 def rolling_threshold(f_adh, xi):
-    """Saturated rolling torque D_r = 2 f_adh xi [N m] (SPEC §2.3)."""
+    """Saturated rolling torque D_r = 2 f_adh xi [N m] (docs/model.md §2.3)."""
     return 2.0 * f_adh * xi
 
 
 @njit(cache=True, inline="always")
 def twisting_threshold(a, G):
-    """Saturated twisting torque D_t = G a^3 / (3 pi) [N m] (SPEC §2.4)."""
+    """Saturated twisting torque D_t = G a^3 / (3 pi) [N m] (docs/model.md §2.4)."""
     return G * a * a * a / (3.0 * math.pi)
 
 
 @njit(cache=True, inline="always")
 def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
                      wix, wiy, wiz, wjx, wjy, wjz, ri, rj, zmi, zii, zmj, zij, p):
-    """Forces and torques of one pair (SPEC §2.1-2.4).
+    """Forces and torques of one pair (docs/model.md §2.1-2.4).
 
     (dx, dy, dz) = x_i - x_j (minimum image) [m]; v, w: velocities [m/s] and
     angular velocities [rad/s] of i and j; ri, rj radii [m]; zmi = Z_i/m_i
@@ -175,16 +175,16 @@ def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
 
     All zero when the grains do not overlap.
 
-    Sliding (SPEC §2.2): F_t = -min(G pi a^2/2, eta_s |v_t|) v_t/|v_t|, acting
+    Sliding (docs/model.md §2.2): F_t = -min(G pi a^2/2, eta_s |v_t|) v_t/|v_t|, acting
     at the contact point x_c on the line of centres at distance
     a_i = (d^2 + R_i^2 - R_j^2)/(2d) from i, so that the torques
     (x_c - x_i) x F_t and (x_c - x_j) x (-F_t) conserve angular momentum
     exactly; v_t is the tangential part of the relative velocity of the two
-    surfaces at x_c, v_c = (v_i - v_j) - (a_i w_i + a_j w_j) x n (the SPEC's
+    surfaces at x_c, v_c = (v_i - v_j) - (a_i w_i + a_j w_j) x n (the paper's
     lever arms R_i, R_j replaced by a_i, a_j so that the law is strictly
     dissipative; the difference is of order delta/R).
-    Rolling (SPEC §2.3): w_r = tangential part of (w_i - w_j), torque on i
-    -min(D_r, eta_r |w_r|) w_r/|w_r|, opposite on j.  Twisting (SPEC §2.4):
+    Rolling (docs/model.md §2.3): w_r = tangential part of (w_i - w_j), torque on i
+    -min(D_r, eta_r |w_r|) w_r/|w_r|, opposite on j.  Twisting (docs/model.md §2.4):
     w_tw = normal part of (w_i - w_j), torque -min(D_t, eta_t |w_tw|) w_tw/|w_tw|.
     Each law is taken in one step by :func:`friction_factor` (the continuous
     law for dt = 0).
@@ -216,10 +216,10 @@ def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
     fn, f_el, f_diss = normal_force_a(delta, delta_dot, a, M, p[P_A], f_adh)
     p_normal = f_diss * delta_dot
 
-    # ---- sliding: velocity of the two surfaces at the contact point (SPEC §2.2)
+    # ---- sliding: velocity of the two surfaces at the contact point (docs/model.md §2.2)
     # x_c lies on the line of centres at a_i from i (a_j = d - a_i from j); the
     # relative velocity of the material points there is
-    # v_c = (v_i - v_j) - (a_i w_i + a_j w_j) x n.  (SPEC §2.2 writes the lever
+    # v_c = (v_i - v_j) - (a_i w_i + a_j w_j) x n.  (docs/model.md §2.2 writes the lever
     # arms R_i, R_j; they differ from a_i, a_j by ~delta/2, and with them the
     # force could face the true contact velocity and do positive work when the
     # surfaces nearly co-move.  With a_i, a_j the law is strictly dissipative
@@ -257,7 +257,7 @@ def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
     sjy = -aj * (nz * ftx - nx * ftz)
     sjz = -aj * (nx * fty - ny * ftx)
 
-    # ---- rolling and twisting: relative rotation (SPEC §2.3, §2.4)
+    # ---- rolling and twisting: relative rotation (docs/model.md §2.3, §2.4)
     ox = wix - wjx
     oy = wiy - wjy
     oz = wiz - wjz

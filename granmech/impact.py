@@ -1,4 +1,4 @@
-"""The impact experiment: a rigid sphere shot into a porous target (SPEC §4).
+"""The impact experiment: a rigid sphere shot into a porous target (docs/model.md §4).
 
 The projectile is a solid sphere of radius 3R and mass 27 m (the grain
 material's density; no internal structure) with silica contact properties.  It
@@ -25,7 +25,7 @@ from .io import (atomic_h5, load_target, open_run, read_box, read_dict_attrs, re
 from .material import Material, ParameterError
 from .state import ARRAY_FIELDS, PROJECTILE, State
 
-#: projectile radius in grain radii (SPEC §4)
+#: projectile radius in grain radii (docs/model.md §4)
 PROJECTILE_RADIUS_R = 3.0
 
 
@@ -90,7 +90,7 @@ class ImpactRun:
     checks), /frames (snapshots), /projectile (time series), /ledger, /result
     and /checkpoint (everything needed to continue bit for bit).
 
-    End of a run (SPEC §4): the stopping phase ends at the first of
+    End of a run (docs/model.md §4): the stopping phase ends at the first of
     (a) the projectile's kinetic energy below ``E_th`` and (b) the plateau
     criterion, the projectile's centre depth changing by less than
     ``plateau_depth_R`` over ``plateau_window``; both times and depths are

@@ -1,4 +1,4 @@
-"""Velocity Verlet for translation and rotation, on the neighbour lists (SPEC §2.6).
+"""Velocity Verlet for translation and rotation, on the neighbour lists (docs/model.md §2.6).
 
 One step (solid spheres, no orientation needed):
 

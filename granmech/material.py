@@ -1,7 +1,7 @@
 """Material parameters of adhesive silica grains and every derived quantity.
 
 The defaults are those of Ringl, Bringa & Urbassek, Phys. Rev. E 86, 061313
-(2012) and Ringl & Urbassek, Comput. Phys. Commun. 183, 986 (2012) (SPEC §1).
+(2012) and Ringl & Urbassek, Comput. Phys. Commun. 183, 986 (2012) (docs/model.md §1).
 Everything is SI. A :class:`Material` holds no arrays; the compiled kernels get
 its numbers through :meth:`Material.kernel_params`.
 
@@ -50,7 +50,7 @@ def _positive(name: str, value: float, unit: str, allow_zero: bool = False) -> f
 
 @dataclass(frozen=True)
 class Material:
-    """Silica grain material (SPEC §1).  All fields SI.
+    """Silica grain material (docs/model.md §1).  All fields SI.
 
     Attributes
     ----------
@@ -157,7 +157,7 @@ class Material:
 
     @property
     def reduced_modulus(self) -> float:
-        """M = Y / (2(1-nu^2)) for two bodies of this material [Pa] (SPEC §1)."""
+        """M = Y / (2(1-nu^2)) for two bodies of this material [Pa] (docs/model.md §1)."""
         return self.youngs_modulus / (2.0 * (1.0 - self.poisson_ratio**2))
 
     # ------------------------------------------------------------ grain body
@@ -188,11 +188,11 @@ class Material:
         return ri * rj / (ri + rj)
 
     def f_adh(self, ri: float | None = None, rj: float | None = None) -> float:
-        """DMT adhesion force f_adh = 4 pi R_red gamma [N] (SPEC §2.1)."""
+        """DMT adhesion force f_adh = 4 pi R_red gamma [N] (docs/model.md §2.1)."""
         return 4.0 * math.pi * self.reduced_radius(ri, rj) * self.gamma
 
     def delta_equ(self, ri: float | None = None, rj: float | None = None) -> float:
-        """Equilibrium overlap (9 pi^2 gamma^2 R_red / M^2)^(1/3) [m] (SPEC §2.1).
+        """Equilibrium overlap (9 pi^2 gamma^2 R_red / M^2)^(1/3) [m] (docs/model.md §2.1).
 
         Solves (4/3) M sqrt(R_red) delta^(3/2) = 4 pi R_red gamma.
         """
@@ -200,11 +200,11 @@ class Material:
         return (9.0 * math.pi**2 * self.gamma**2 * rr / self.reduced_modulus**2) ** (1.0 / 3.0)
 
     def E_break(self, ri: float | None = None, rj: float | None = None) -> float:
-        """Break-up energy E_break = f_adh delta_equ [J] (SPEC §2.1).
+        """Break-up energy E_break = f_adh delta_equ [J] (docs/model.md §2.1).
 
         The work needed to pull a contact at rest from delta_equ to delta = 0 is
         f_adh delta_equ - (8/15) M sqrt(R_red) delta_equ^(5/2) = (3/5) f_adh
-        delta_equ; the SPEC (and the paper) quote f_adh delta_equ, which is the
+        delta_equ; the paper quotes f_adh delta_equ, which is the
         adhesive part alone.  Both are reported by :meth:`derived`.
         """
         return self.f_adh(ri, rj) * self.delta_equ(ri, rj)
@@ -214,7 +214,7 @@ class Material:
         return math.sqrt(max(delta, 0.0) * self.reduced_radius(ri, rj))
 
     def rolling_torque(self, ri: float | None = None, rj: float | None = None) -> float:
-        """Saturated rolling torque D_r = 2 f_adh xi [N m] (SPEC §2.3)."""
+        """Saturated rolling torque D_r = 2 f_adh xi [N m] (docs/model.md §2.3)."""
         return 2.0 * self.f_adh(ri, rj) * self.xi
 
     def E_roll_90(self, ri: float | None = None, rj: float | None = None) -> float:
@@ -230,12 +230,12 @@ class Material:
         return self.rolling_torque(ri, rj) * 0.5 * math.pi * (ri + rj) / rj
 
     def sliding_force(self, delta: float, ri: float | None = None, rj: float | None = None) -> float:
-        """Saturated sliding force f_slide = G pi a^2 / 2 [N] (SPEC §2.2)."""
+        """Saturated sliding force f_slide = G pi a^2 / 2 [N] (docs/model.md §2.2)."""
         a = self.contact_radius(delta, ri, rj)
         return self.shear_modulus * math.pi * a * a / 2.0
 
     def twisting_torque(self, delta: float, ri: float | None = None, rj: float | None = None) -> float:
-        """Saturated twisting torque D_t = G a^3 / (3 pi) [N m] (SPEC §2.4)."""
+        """Saturated twisting torque D_t = G a^3 / (3 pi) [N m] (docs/model.md §2.4)."""
         a = self.contact_radius(delta, ri, rj)
         return self.shear_modulus * a**3 / (3.0 * math.pi)
 
@@ -251,8 +251,8 @@ class Material:
         """Duration of an elastic Hertz collision at normal speed v [s].
 
         t_c = 2.87 (mu^2 / (R_red M^2 v))^(1/5) (Landau & Lifshitz §9; the
-        prefactor is 2 (2/5) B(2/5, 1/2) (15/16)^(2/5) = 2.8683).  M here is the SPEC's
-        reduced modulus, the force being F = (4/3) M sqrt(R_red) delta^(3/2).
+        prefactor is 2 (2/5) B(2/5, 1/2) (15/16)^(2/5) = 2.8683).  M here is the
+        reduced modulus of docs/model.md §1, the force being F = (4/3) M sqrt(R_red) delta^(3/2).
         """
         v = _positive("v", v, "m/s")
         mu = self.pair_mass(mi, mj)
@@ -273,11 +273,11 @@ class Material:
         return 2.0 * math.pi * math.sqrt(self.pair_mass(mi, mj) / k)
 
     def friction_mass_sliding(self, mi: float | None = None, mj: float | None = None) -> float:
-        """m_eff = (2/7) m_i m_j / (m_i + m_j) of the sliding law [kg] (SPEC §2.5)."""
+        """m_eff = (2/7) m_i m_j / (m_i + m_j) of the sliding law [kg] (docs/model.md §2.5)."""
         return 2.0 / 7.0 * self.pair_mass(mi, mj)
 
     def friction_inertia(self, ri: float | None = None, rj: float | None = None) -> float:
-        """I_i I_j / (I_i + I_j) of the rolling and twisting laws [kg m^2] (SPEC §2.5)."""
+        """I_i I_j / (I_i + I_j) of the rolling and twisting laws [kg m^2] (docs/model.md §2.5)."""
         ii, ij = self.inertia(ri), self.inertia(rj)
         return ii * ij / (ii + ij)
 

@@ -5,7 +5,7 @@ draws the multi-run figures fig01-fig11 from the results table (and the run
 files), :func:`write_report` the Markdown report with the table of fitted
 constants, and :func:`run_paper` does all of it (``granmech paper``).
 
-The study (SPEC §6)
+The study (docs/model.md §6)
 -------------------
 * block ``speed``: the five filling factors 0.191, 0.228, 0.267, 0.307, 0.347
   x the impact speeds (full: 1, 2, 4, 7, 12, 20, 30 m/s), central impact,
@@ -15,7 +15,7 @@ The study (SPEC §6)
   offsets drawn uniformly in a disc of 3 R (``random_offset_R = 3``, impact
   seeds 0..8) -- the error bars of the table;
 * block ``gamma``: gamma = 2, 5, 10, 20, 50, 100, 200 mJ/m^2 at phi = 0.307,
-  30 m/s, each gamma with its own target (SPEC §3), deeper for low gamma. The
+  30 m/s, each gamma with its own target (docs/model.md §3), deeper for low gamma. The
   50 mJ/m^2 point is the ``speed`` block's 0.307 / 30 m/s run (same key).
 
 Scales (:data:`SCALES`): ``full`` is the paper's box (93 R side); ``reduced``

@@ -1,4 +1,4 @@
-"""Sweeps: many independent impact runs fanned out on Dask distributed (SPEC §6).
+"""Sweeps: many independent impact runs fanned out on Dask distributed (docs/model.md §6).
 
 A sweep is a set of *points*; each point is one porous target (built once and
 cached) plus one impact run on it plus its analysis.  The points come from a
@@ -34,7 +34,7 @@ Parameters
 * target (:data:`TARGET_PARAMS`): ``phi`` [-] (required), ``side_R`` [R]
   (default 93), ``height_R`` [R] (default = side_R), ``target_seed`` [-]
   (default 0), ``gamma`` [J/m^2] (default 0.05; a target is built for one
-  gamma, SPEC §3, so gamma is a *target* parameter), ``surface_correction``,
+  gamma, docs/model.md §3, so gamma is a *target* parameter), ``surface_correction``,
   ``max_tries``, ``local_radius_R`` (:func:`granmech.target.build_target`);
 * impact: every key of :class:`granmech.config.ImpactConfig` (``v`` [m/s],
   ``random_offset_R`` [R], ``t_max`` [s], ...), and ``material`` (a table of
@@ -433,7 +433,7 @@ def _validate_target(t: dict, where: str) -> dict:
 def _validate_impact(impact: dict, target: dict, where: str) -> dict:
     mat = dict(impact.get("material", {}) or {})
     if "gamma" in mat:
-        raise ParameterError(f"{where}: gamma is a target parameter (a target is built for one gamma, SPEC §3): "
+        raise ParameterError(f"{where}: gamma is a target parameter (a target is built for one gamma, docs/model.md §3): "
                              f"give gamma [J/m^2] in [grid] or [fixed], not in the material table")
     if "radius" in mat:
         raise ParameterError(f"{where}: the grain radius cannot be changed by a run (it is the target's)")

@@ -1,4 +1,4 @@
-"""Porous target builder (SPEC §3; Ringl, Bringa & Urbassek, PRE 86, 061313 (2012), Sec. II C).
+"""Porous target builder (docs/model.md §3; Ringl, Bringa & Urbassek, PRE 86, 061313 (2012), Sec. II C).
 
 A target is grown grain by grain in a volume periodic in x and y
 (``0 <= x, y < L``) and bounded in z (grain centres in ``[R, Lz - R]``):
@@ -38,7 +38,7 @@ of the outer 3R at phi = 0.347, docs/target.md).  The remedies
   spherical caps beyond the planes, cap volume ``pi h^2 (3 r_loc - h) / 3``);
   ``f >= 1/2 > 0``.
 * ``"fraction_volume"``: the same with the faces of the volume, ``0 <= z <=
-  Lz`` (the literal reading of SPEC §3; it under-corrects, because the slab
+  Lz`` (the literal reading of docs/model.md §3; it under-corrects, because the slab
   ``0 <= z < R`` holds no centre).
 
 Measured 3R skins (side 93 R) with ``"fraction_volume"``: +23 to +31 %; with
@@ -84,7 +84,7 @@ from numba import njit
 from .material import Material, ParameterError
 from .state import Box, State
 
-#: Smallest side and height of the volume [R] (SPEC §3 and the task brief).
+#: Smallest side and height of the volume [R] (docs/model.md §3 and the task brief).
 MIN_SIDE_R = 12.0
 #: Largest filling factor accepted.  The tree growth of step 4 stalls (every
 #: candidate blocked) at phi = 0.369-0.376 (side 12 R), 0.385-0.387 (20 R),
@@ -537,7 +537,7 @@ def _validate(phi, side_R, height_R, seed, max_tries, local_radius_R):
     if not (0.0 < phi <= PHI_MAX):
         raise ParameterError(
             f"phi must lie in (0, {PHI_MAX}] (filling factor, dimensionless), got {phi:g}; "
-            f"the tree growth of SPEC §3 stalls at phi ~ 0.38-0.40 (see docs/target.md)")
+            f"the tree growth of docs/model.md §3 stalls at phi ~ 0.38-0.40 (see docs/target.md)")
     side_R = _check_number("side_R", side_R, "units of the grain radius R")
     if side_R < MIN_SIDE_R:
         raise ParameterError(f"side_R must be >= {MIN_SIDE_R:g} (units of the grain radius R), got {side_R:g} R")
@@ -591,7 +591,7 @@ def build_target(material: Material, phi: float, side_R: float = 93.0, height_R:
                  seed: int = 0, surface_correction: bool | str = True, max_tries: int = 100,
                  local_radius_R: float = 5.0,
                  progress: Callable[[int, int], None] | None = None) -> Target:
-    """Grow a porous target of filling factor phi (SPEC §3, Ringl et al. 2012 Sec. II C).
+    """Grow a porous target of filling factor phi (docs/model.md §3, Ringl et al. 2012 Sec. II C).
 
     Parameters
     ----------
@@ -726,7 +726,7 @@ def _slab_volume_profile(z: np.ndarray, R: float, edges: np.ndarray) -> np.ndarr
 def target_checks(positions: np.ndarray, box: Box, material: Material, n_slabs: int | None = None,
                   slab_R: float = 3.0, skin_R: float = 3.0, bulk_margin_R: float = 5.0,
                   local_radius_R: float = 5.0, n_blocked: int | None = None, n_bins: int = 30) -> dict:
-    """Homogeneity and contact checks of a packing of equal grains (SPEC §3).  Pure function.
+    """Homogeneity and contact checks of a packing of equal grains (docs/model.md §3).  Pure function.
 
     Parameters
     ----------
@@ -903,7 +903,7 @@ def settle_check(state: State, material: Material, steps: int = 10_000, dt: floa
     The target's contacts sit at delta_equ, where the normal force vanishes;
     with no velocities nothing should move.  Reported (SI): the largest grain
     speed at integer steps, at half steps (v - dt/2 F/m, where friction chatter
-    would hide, SPEC §2.5) and the largest angular velocity, each as the maximum
+    would hide, docs/model.md §2.5) and the largest angular velocity, each as the maximum
     over the run and at its end, and the kinetic energy.  The state is copied.
     """
     from .integrator import Simulation

@@ -1,4 +1,4 @@
-"""Choice and checking of the time step against the contact time scales (SPEC §2.5).
+"""Choice and checking of the time step against the contact time scales (docs/model.md §2.5).
 
 Two time scales bound the step of the explicit integrator:
 

@@ -1,6 +1,6 @@
 """Shared fixtures of the physics test-suite.
 
-Everything here is built from the SPEC's equations (SPEC §1-2), never from the
+Everything here is built from the model's equations (docs/model.md §1-2), never from the
 engine's own output: the material numbers are recomputed from their closed
 forms, and the many-grain systems are geometric constructions whose contact
 overlaps are known in advance.
@@ -18,7 +18,7 @@ from granmech.material import Material
 from granmech.state import Box, State
 
 # --------------------------------------------------------------------------
-# Independent closed forms (SPEC §1, §2.1).  Written out here on purpose:
+# Independent closed forms (docs/model.md §1, §2.1).  Written out here on purpose:
 # the tests compare the engine with these, not with itself.
 # --------------------------------------------------------------------------
 R0 = 0.76e-6          # grain radius [m]
@@ -30,32 +30,32 @@ XI0 = 2e-10           # rolling yield distance [m]
 
 
 def reduced_radius(ri, rj):
-    """R_red = R_i R_j / (R_i + R_j) (SPEC §1)."""
+    """R_red = R_i R_j / (R_i + R_j) (docs/model.md §1)."""
     return ri * rj / (ri + rj)
 
 
 def reduced_modulus(Y=Y0, nu=NU0):
-    """M = Y / (2 (1 - nu^2)) (SPEC §1)."""
+    """M = Y / (2 (1 - nu^2)) (docs/model.md §1)."""
     return Y / (2.0 * (1.0 - nu * nu))
 
 
 def shear_modulus(Y=Y0, nu=NU0):
-    """G = Y / (2 (1 + nu)) (SPEC §1)."""
+    """G = Y / (2 (1 + nu)) (docs/model.md §1)."""
     return Y / (2.0 * (1.0 + nu))
 
 
 def sphere_mass(r, rho=RHO0):
-    """m = rho (4/3) pi r^3 (SPEC §1)."""
+    """m = rho (4/3) pi r^3 (docs/model.md §1)."""
     return rho * 4.0 / 3.0 * math.pi * r**3
 
 
 def f_adh(rred, gamma=GAMMA0):
-    """f_adh = 4 pi R_red gamma (SPEC §2.1)."""
+    """f_adh = 4 pi R_red gamma (docs/model.md §2.1)."""
     return 4.0 * math.pi * rred * gamma
 
 
 def delta_equ(rred, gamma=GAMMA0, M=None):
-    """delta_equ = (9 pi^2 gamma^2 R_red / M^2)^(1/3) (SPEC §2.1)."""
+    """delta_equ = (9 pi^2 gamma^2 R_red / M^2)^(1/3) (docs/model.md §2.1)."""
     M = reduced_modulus() if M is None else M
     return (9.0 * math.pi**2 * gamma**2 * rred / M**2) ** (1.0 / 3.0)
 
@@ -136,7 +136,7 @@ def fcc_cluster(mat: Material, cells=(5, 5, 4)):
     """A compacted cluster: an FCC lattice with nearest-neighbour distance 2R - delta_equ.
 
     Every nearest-neighbour bond sits exactly at the equilibrium overlap
-    delta_equ (SPEC §2.1), so the cluster is in mechanical equilibrium at rest;
+    delta_equ (docs/model.md §2.1), so the cluster is in mechanical equilibrium at rest;
     inner grains have 12 contacts.  Periodic in x and y (the box is a whole
     number of cubic cells), open in z.
     """
@@ -156,7 +156,7 @@ def fcc_cluster(mat: Material, cells=(5, 5, 4)):
 # --------------------------------------------------------------------------
 @pytest.fixture(scope="session")
 def mat() -> Material:
-    """The default silica material (SPEC §1)."""
+    """The default silica material (docs/model.md §1)."""
     return Material()
 
 

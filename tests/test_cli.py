@@ -1,4 +1,4 @@
-"""The command line (`granmech ...`): outputs checked against SPEC numbers and closed forms.
+"""The command line (`granmech ...`): outputs checked against the numbers of docs/model.md §1 and closed forms.
 
 Everything goes through ``typer.testing.CliRunner`` on :data:`granmech.cli.app`,
 except one call of the installed ``granmech`` script (the entry point).  The
@@ -20,7 +20,7 @@ from typer.testing import CliRunner
 
 from granmech.cli import app
 
-# SPEC §1 (silica defaults)
+# docs/model.md §1 (silica defaults)
 R = 0.76e-6
 RHO = 2000.0
 Y = 54e9
@@ -29,8 +29,8 @@ GAMMA = 0.05
 M_GRAIN = RHO * 4.0 / 3.0 * math.pi * R**3
 R_RED = R / 2
 M_RED = Y / (2.0 * (1.0 - NU**2))
-F_ADH = 4.0 * math.pi * R_RED * GAMMA                                # SPEC §2.1
-DELTA_EQU = (9.0 * math.pi**2 * GAMMA**2 * R_RED / M_RED**2) ** (1 / 3)  # SPEC §2.1
+F_ADH = 4.0 * math.pi * R_RED * GAMMA                                # docs/model.md §2.1
+DELTA_EQU = (9.0 * math.pi**2 * GAMMA**2 * R_RED / M_RED**2) ** (1 / 3)  # docs/model.md §2.1
 
 
 def hertz_time(v, mu=M_GRAIN / 2, rred=R_RED, M=M_RED):
@@ -56,7 +56,7 @@ def out_json(r):
 # -------------------------------------------------------------------------
 def test_materials_json_spec_numbers():
     d = out_json(invoke("materials", "--json"))
-    # the SPEC's printed numbers (4-5 significant digits)
+    # the numbers printed in docs/model.md §1 (4-5 significant digits)
     assert d["f_adh"] == pytest.approx(2.3876e-7, rel=5e-5, abs=0)
     assert d["delta_equ"] == pytest.approx(4.779e-10, rel=5e-4, abs=0)
     assert d["E_break"] == pytest.approx(1.141e-16, rel=5e-4, abs=0)
@@ -71,7 +71,7 @@ def test_materials_json_spec_numbers():
     for k, val in (("radius", R), ("density", RHO), ("youngs_modulus", Y), ("poisson_ratio", NU),
                    ("gamma", GAMMA), ("xi", 2e-10), ("A", 3e-10)):
         assert d[k] == val, k
-    # the default step resolves a 30 m/s collision (SPEC §2.5) with many steps
+    # the default step resolves a 30 m/s collision (docs/model.md §2.5) with many steps
     assert "dt_default" in d
     assert 0 < d["dt_default"] <= hertz_time(30.0) / 20 * (1 + 1e-9)
     assert d["hertz_time_1mps"] == pytest.approx(hertz_time(1.0), rel=1e-4, abs=0)
@@ -142,16 +142,16 @@ def target(tdir):
 
 def test_target_and_info(target):
     d = out_json(invoke("info", target, "--json"))
-    n_expected = round(PHI * SIDE**3 / (4.0 / 3.0 * math.pi))   # N = phi L^3 / V_grain (SPEC §3)
+    n_expected = round(PHI * SIDE**3 / (4.0 / 3.0 * math.pi))   # N = phi L^3 / V_grain (docs/model.md §3)
     assert d["n_grains"] == n_expected
     phi_achieved = n_expected * 4.0 / 3.0 * math.pi / SIDE**3
     assert d["filling_factor"] == pytest.approx(phi_achieved, rel=1e-9)
     assert d["filling_factor"] == pytest.approx(PHI, rel=5e-3)
     assert d["side"] == SIDE
     assert d["kind"] == "target"
-    # contacts at 2R - delta_equ, no deeper (SPEC §3, step 4)
+    # contacts at 2R - delta_equ, no deeper (docs/model.md §3, step 4)
     assert 0 <= d["max_overlap"] <= DELTA_EQU * (1 + 1e-9)
-    # a tree: every grain but the first brings one contact (SPEC §3)
+    # a tree: every grain but the first brings one contact (docs/model.md §3)
     assert d["mean_coordination"] == pytest.approx(2 * (n_expected - 1) / n_expected, rel=1e-12)
     assert isinstance(d["n_blocked"], int) and 0 <= d["n_blocked"] < n_expected
 
@@ -215,7 +215,7 @@ def test_export_lammps_dump_independent_parse(target, tdir):
         np.testing.assert_array_equal(d[c], 0.0)   # a target at rest
     x = np.stack([d["x"], d["y"], d["z"]], axis=1)
     assert np.all((x[:, :2] >= 0) & (x[:, :2] < L)), "x, y must be wrapped into the periodic box"
-    # centres in [R, L - R] in z (SPEC §3)
+    # centres in [R, L - R] in z (docs/model.md §3)
     assert np.all(x[:, 2] >= R * (1 - 1e-12)) and np.all(x[:, 2] <= (L - R) * (1 + 1e-12))
     # no pair closer than the equilibrium contact distance (periodic in x and y only)
     tree = cKDTree(x, boxsize=[L, L, 10 * L])

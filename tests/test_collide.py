@@ -1,7 +1,7 @@
 """Two-body collisions with the full engine (granmech.collide.collide), against
 Hertz theory and an independent scipy integration of the two-body ODE.
 
-Reference (SPEC §2.1): the overlap of a head-on pair obeys
+Reference (docs/model.md §2.1): the overlap of a head-on pair obeys
     mu delta'' = -max{0, (4/3) M sqrt(R_red delta) (delta + A delta')} + f_adh,
 with mu = m_i m_j/(m_i + m_j), delta(0) = 0, delta'(0) = v.  Without damping and
 adhesion the contact time is t_c = 2.868 (mu^2/(R_red M^2 v))^(1/5) and the
@@ -27,14 +27,14 @@ MAT = Material()
 M = reduced_modulus()
 M1 = sphere_mass(R0)
 PAIRS = {
-    # projectile flag: (mu, R_red) -- grain-grain, grain-projectile (radius 3R, mass 27 m, SPEC §4)
+    # projectile flag: (mu, R_red) -- grain-grain, grain-projectile (radius 3R, mass 27 m, docs/model.md §4)
     False: (M1 / 2, R0 / 2),
     True: (27 * M1 / 28, 0.75 * R0),
 }
 
 
 def ode_collision(v, A, mu, rr, gamma=0.0, rtol=1e-11):
-    """Restitution and contact time of the SPEC §2.1 normal law by scipy (Radau-free RK, tight
+    """Restitution and contact time of the docs/model.md §2.1 normal law by scipy (Radau-free RK, tight
     tolerances).  The contact ends when delta returns to 0."""
     fad = 4 * math.pi * rr * gamma
 
@@ -79,7 +79,7 @@ def test_elastic_hertz_collision(v, projectile):
 
 
 def test_hertz_contact_time_scaling():
-    """t_c ∝ v^(-1/5) across two decades (SPEC §2.5 time scales)."""
+    """t_c ∝ v^(-1/5) across two decades (docs/model.md §2.5 time scales)."""
     mat = MAT.replace(gamma=0.0, A=0.0)
     t1 = collide(mat, 0.1)["contact_time"]
     t2 = collide(mat, 10.0)["contact_time"]
@@ -92,7 +92,7 @@ def test_restitution_decreases_with_A():
     es = [collide(MAT.replace(gamma=0.0, A=A), 1.0)["restitution"] for A in (0.0, 1e-10, 3e-10, 1e-9)]
     assert all(a > b for a, b in zip(es, es[1:])), es
     assert es[0] == approx(1.0, abs=1e-3)
-    # SPEC §1: the default A = 3e-10 s gives e ≈ 0.8 at 1 m/s without adhesion
+    # docs/model.md §1: the default A = 3e-10 s gives e ≈ 0.8 at 1 m/s without adhesion
     assert es[2] == approx(0.8, abs=0.02)
 
 

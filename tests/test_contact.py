@@ -1,7 +1,7 @@
-"""The pair law (SPEC §2.1-2.4), called directly on the compiled functions of
+"""The pair law (docs/model.md §2.1-2.4), called directly on the compiled functions of
 ``granmech.contact``.
 
-Reference values come from the SPEC's equations, written out below with numpy
+Reference values come from the equations of docs/model.md §2, written out below with numpy
 vector algebra (``reference_pair``), independently of the engine's scalar code.
 """
 
@@ -38,10 +38,10 @@ def call(xi, xj, vi, vj, wi, wj, ri=R0, rj=R0, p=P, shares=(0.0, 0.0, 0.0, 0.0))
 
 
 def reference_pair(xi, xj, vi, vj, wi, wj, ri, rj, mat=MAT, lever="contact"):
-    """SPEC §2.1-2.4 written out with vectors.  Returns (F_i, tau_i, tau_j).
+    """docs/model.md §2.1-2.4 written out with vectors.  Returns (F_i, tau_i, tau_j).
 
     ``lever``: the lever arms of the sliding velocity v_c = (v_i - v_j) - (l_i w_i + l_j w_j) x n.
-    SPEC §2.2 writes l = R_i, R_j ("radius"); the engine uses the distances a_i, a_j of the
+    docs/model.md §2.2 writes l = R_i, R_j ("radius"); the engine uses the distances a_i, a_j of the
     contact point x_c from the centres ("contact", docs/physics.md), i.e. the relative velocity
     of the material points at x_c, where the force acts; they differ by ~delta/2."""
     xi, xj, vi, vj, wi, wj = (np.asarray(a, float) for a in (xi, xj, vi, vj, wi, wj))
@@ -119,7 +119,7 @@ def test_reduced_radius_and_adhesion_force():
 
 
 def test_normal_force_formula_random():
-    """F_n = max{0, (4/3) M sqrt(R_red delta)(delta + A ddot)} - f_adh (SPEC §2.1)."""
+    """F_n = max{0, (4/3) M sqrt(R_red delta)(delta + A ddot)} - f_adh (docs/model.md §2.1)."""
     rng = np.random.default_rng(3)
     A = 3e-10
     for _ in range(200):
@@ -134,7 +134,7 @@ def test_normal_force_formula_random():
 
 
 def test_normal_force_zero_at_equilibrium():
-    """At rest at delta_equ repulsion balances adhesion (SPEC §2.1): F_n = 0 to round-off of f_adh."""
+    """At rest at delta_equ repulsion balances adhesion (docs/model.md §2.1): F_n = 0 to round-off of f_adh."""
     Fn, Fel, Fdiss = contact.normal_force(DE, 0.0, RR, M, 3e-10, FADH)
     assert abs(Fn) < 1e-12 * FADH
     assert Fel == approx(FADH, rel=1e-12)
@@ -153,7 +153,7 @@ def test_equilibrium_is_stable():
 
 
 def test_pull_off_force_is_f_adh():
-    """The most attractive force is -f_adh, reached at delta -> 0+ (DMT, SPEC §2.1)."""
+    """The most attractive force is -f_adh, reached at delta -> 0+ (DMT, docs/model.md §2.1)."""
     Fn, _, _ = contact.normal_force(1e-30, 0.0, RR, M, 3e-10, FADH)
     assert Fn == approx(-FADH, rel=1e-12)
     rng = np.random.default_rng(5)
@@ -165,7 +165,7 @@ def test_pull_off_force_is_f_adh():
 
 
 def test_clip_repulsion_never_attractive():
-    """Large negative ddot: the repulsive part is clipped at 0, F_n = -f_adh exactly (SPEC §2.1)."""
+    """Large negative ddot: the repulsive part is clipped at 0, F_n = -f_adh exactly (docs/model.md §2.1)."""
     for delta in (0.1 * DE, DE, 5 * DE):
         Fn, Fel, Fdiss = contact.normal_force(delta, -100.0, RR, M, 3e-10, FADH)
         assert Fn == -FADH
@@ -223,7 +223,7 @@ def test_no_force_without_overlap():
 
 @pytest.mark.parametrize("unequal", [False, True])
 def test_pair_law_matches_spec_equations(unequal):
-    """The compiled law equals the SPEC §2.1-2.4 equations written with vectors (with the
+    """The compiled law equals the docs/model.md §2.1-2.4 equations written with vectors (with the
     engine's contact-point lever arms of the sliding velocity, see reference_pair)."""
     for args in random_contacts(300, seed=11 + unequal, unequal=unequal):
         F, ti, tj, _ = call(*args)
@@ -237,7 +237,7 @@ def test_pair_law_matches_spec_equations(unequal):
 
 @pytest.mark.parametrize("unequal", [False, True])
 def test_contact_lever_arms_differ_from_spec_radius_lever_arms_by_order_delta(unequal):
-    """The engine's v_c uses a_i, a_j instead of SPEC §2.2's R_i, R_j.  The regularised law
+    """The engine's v_c uses a_i, a_j instead of docs/model.md §2.2's R_i, R_j.  The regularised law
     v -> min(T, eta |v|) v/|v| is eta-Lipschitz (eta times a projection onto a ball), so the two
     forces differ by at most eta_s |((R_i - a_i) w_i + (R_j - a_j) w_j) x n|, with
     R_i - a_i ~ delta/2: an O(delta/R) change of the law."""
@@ -254,7 +254,7 @@ def test_contact_lever_arms_differ_from_spec_radius_lever_arms_by_order_delta(un
 
 
 def test_sliding_saturates_and_is_viscous_below():
-    """|F_t| = G pi a^2/2 for large |v_t|; = eta_s |v_t| for small (SPEC §2.2, §2.5); opposite to v_t."""
+    """|F_t| = G pi a^2/2 for large |v_t|; = eta_s |v_t| for small (docs/model.md §2.2, §2.5); opposite to v_t."""
     delta = DE
     a2 = delta * RR
     fslide = G * math.pi * a2 / 2
@@ -282,7 +282,7 @@ def test_sliding_uses_contact_point_velocity():
     np.testing.assert_allclose(F_spin[:2], F_tr[:2], rtol=1e-12)
     assert F_spin[0] > 0  # opposite to v_c = -a w x
     # torque on i: (x_c - x_i) x F_t, x_c - x_i = -a_i n, plus the rolling torque of the
-    # relative rotation w_i - w_j = w y (saturated: -D_r y, SPEC §2.3)
+    # relative rotation w_i - w_j = w y (saturated: -D_r y, docs/model.md §2.3)
     expect = np.cross([0, 0, -d / 2], F_spin * [1, 1, 0]) + np.array([0, -2 * FADH * XI0, 0])
     np.testing.assert_allclose(ti, expect, rtol=1e-9, atol=1e-30)
     # counter-rotating equal grains (w_j = -w_i) do not slide: a_i w_i + a_j w_j = 0 up to
@@ -292,7 +292,7 @@ def test_sliding_uses_contact_point_velocity():
 
 
 def test_rolling_torque_saturates_opposite_on_i_and_j():
-    """|tau| = D_r = 2 f_adh xi at saturation, eta_r |w_r| below; tau_j = -tau_i (SPEC §2.3)."""
+    """|tau| = D_r = 2 f_adh xi at saturation, eta_r |w_r| below; tau_j = -tau_i (docs/model.md §2.3)."""
     delta = DE
     xi, xj = [0, 0, 2 * R0 - delta], [0, 0, 0]   # n = +z, rolling axis tangential (x)
     Dr = 2 * FADH * XI0
@@ -308,7 +308,7 @@ def test_rolling_torque_saturates_opposite_on_i_and_j():
 
 
 def test_twisting_torque_saturates_opposite_on_i_and_j():
-    """|tau| = D_t = G a^3/(3 pi) at saturation, eta_t |w_tw| below; tau_j = -tau_i (SPEC §2.4)."""
+    """|tau| = D_t = G a^3/(3 pi) at saturation, eta_t |w_tw| below; tau_j = -tau_i (docs/model.md §2.4)."""
     for delta in (0.5 * DE, DE, 2 * DE):
         a = math.sqrt(delta * RR)
         Dt = G * a**3 / (3 * math.pi)
@@ -354,7 +354,7 @@ def test_power_balance(unequal):
     """Energy bookkeeping of one pair at one instant:
     mechanical power on the bodies F.(v_i - v_j) + tau_i.w_i + tau_j.w_j
     = -(F_el - f_adh) ddot - (p_normal + p_slide + p_roll + p_twist),
-    with U = U_el + U_adh, dU/dt = (F_el - f_adh) ddot (SPEC §2.1)."""
+    with U = U_el + U_adh, dU/dt = (F_el - f_adh) ddot (docs/model.md §2.1)."""
     for (xi, xj, vi, vj, wi, wj, ri, rj) in random_contacts(300, seed=31 + unequal, unequal=unequal):
         F, ti, tj, pw = call(xi, xj, vi, vj, wi, wj, ri, rj)
         d = np.linalg.norm(xi - xj)
@@ -371,7 +371,7 @@ def test_power_balance(unequal):
 
 @pytest.mark.parametrize("unequal", [False, True])
 def test_pair_angular_momentum_conserved(unequal):
-    """About the origin: r_i x F_i + r_j x F_j + tau_i + tau_j = 0 with F_j = -F_i (SPEC §2.2),
+    """About the origin: r_i x F_i + r_j x F_j + tau_i + tau_j = 0 with F_j = -F_i (docs/model.md §2.2),
     on random inputs with sliding active, to round-off."""
     nslide = 0
     for (xi, xj, vi, vj, wi, wj, ri, rj) in random_contacts(300, seed=41 + unequal, unequal=unequal):
@@ -387,7 +387,7 @@ def test_pair_angular_momentum_conserved(unequal):
 
 
 def test_angular_momentum_with_radius_lever_arms_would_fail():
-    """Why the contact point matters (SPEC §2.2): with lever arms R_i, R_j instead of a_i, a_j the
+    """Why the contact point matters (docs/model.md §2.2): with lever arms R_i, R_j instead of a_i, a_j the
     pair torque misses (x_i - x_j) x F_t by (R_i + R_j - d) n x F_t = delta n x F_t.  The engine's
     torques must therefore differ from the R-lever-arm torques by exactly that amount."""
     xi, xj = np.array([0, 0, 2 * R0 - DE]), np.zeros(3)
@@ -402,7 +402,7 @@ def test_angular_momentum_with_radius_lever_arms_would_fail():
 @pytest.mark.parametrize("lever", ["contact", "radius"])
 def test_sliding_power_nonnegative_when_surfaces_nearly_comove(lever):
     """Both grains spin the same way about y (w = 1e5 rad/s) and translate so that the surface
-    velocity computed with lever arms l (the contact-point a_i = d/2, or SPEC §2.2's R) cancels
+    velocity computed with lever arms l (the contact-point a_i = d/2, or docs/model.md §2.2's R) cancels
     up to 1e-7 m/s.  With lever arms R the residual velocity at x_c is in fact
     (delta/2)(w_i + w_j) x n = 4.8e-5 m/s the other way, and a force against the R-based v_t
     did positive work (P = -4e-18 W; found by this test, the engine now uses a_i, a_j).  The

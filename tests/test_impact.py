@@ -1,4 +1,4 @@
-"""The impact experiment (SPEC §4): stopping, conservation, checkpoints, configuration.
+"""The impact experiment (docs/model.md §4): stopping, conservation, checkpoints, configuration.
 
 All checks are physics or invariants, never the code's own earlier output:
 
@@ -60,8 +60,8 @@ KILL_AFTER = 25_000      # -> killed at the checkpoint of step 30 000, before th
 
 MAT = Material()
 R = MAT.radius
-M_GRAIN = MAT.density * 4.0 / 3.0 * math.pi * R**3      # SPEC §1
-M_PROJ = MAT.density * 4.0 / 3.0 * math.pi * (3 * R)**3  # SPEC §4: radius 3R, mass 27 m
+M_GRAIN = MAT.density * 4.0 / 3.0 * math.pi * R**3      # docs/model.md §1
+M_PROJ = MAT.density * 4.0 / 3.0 * math.pi * (3 * R)**3  # docs/model.md §4: radius 3R, mass 27 m
 
 
 def tmp_files(directory: Path) -> list[str]:
@@ -142,7 +142,7 @@ def test_projectile_decelerates_stops_and_depth_within_target(main_run):
     t_stop = res["t_stop"]
     assert tw[-1] <= t_stop < 12e-6
     # the depths are measured from the original surface, the top face z = L of the
-    # volume (SPEC §3), in R
+    # volume (docs/model.md §3), in R
     z_surface = SIDE_R * R
     k_stop = int(np.argmin(np.abs(t - t_stop)))
     assert t[k_stop] == t_stop

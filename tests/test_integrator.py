@@ -1,5 +1,5 @@
 """The integrator (granmech.integrator.Simulation) on many-grain systems, the
-friction stability of a compacted cluster (SPEC §2.5) and the time-step checks.
+friction stability of a compacted cluster (docs/model.md §2.5) and the time-step checks.
 
 Conservation laws are checked against their definitions computed here from the
 state arrays (momentum sum m v, angular momentum sum m r x v + I w about the
@@ -79,7 +79,7 @@ def test_cluster_is_what_it_claims(periodic_run):
 
 
 def test_momentum_conserved_to_roundoff(periodic_run):
-    """Pair forces are equal and opposite (SPEC §2.6): sum m v constant to 1e-12 of sum m|v|."""
+    """Pair forces are equal and opposite (docs/model.md §2.6): sum m v constant to 1e-12 of sum m|v|."""
     st = periodic_run["state"]
     p1 = (st.mass[:, None] * st.v).sum(axis=0)
     assert np.all(np.abs(p1 - periodic_run["p0"]) < 1e-12 * periodic_run["pscale"])
@@ -105,7 +105,7 @@ def test_ledger_kinetic_terms_are_the_state_kinetic_energy(periodic_run):
 
 
 def test_energy_ledger_closes_all_channels(periodic_run):
-    """SPEC §5.7 'the balance must close': |E_total(end) - E_total(0)| < 1e-3 E_kin(0)."""
+    """docs/model.md §5.7 'the balance must close': |E_total(end) - E_total(0)| < 1e-3 E_kin(0)."""
     res = abs(periodic_run["e1"]["total"] - periodic_run["e0"]["total"]) / periodic_run["ke0"]
     assert res < 1e-3
 
@@ -167,7 +167,7 @@ def test_sliding_ledger_two_grains():
 
 def test_angular_momentum_conserved_free_cluster(free_run):
     """L = sum m r x v + I w about the origin (unwrapped r), all channels active, no wrapping:
-    conserved to round-off (the sliding force acts at the common contact point, SPEC §2.2)."""
+    conserved to round-off (the sliding force acts at the common contact point, docs/model.md §2.2)."""
     st, sim = free_run["state"], free_run["sim"]
     assert np.all(st.image == 0)
     e = sim.energies()
@@ -178,7 +178,7 @@ def test_angular_momentum_conserved_free_cluster(free_run):
 
 
 def test_bit_identical_with_1_and_2_threads(restore_threads):
-    """The result must not depend on the number of threads (fixed chunking, SPEC §2.6 'by construction')."""
+    """The result must not depend on the number of threads (fixed chunking, docs/model.md §2.6 'by construction')."""
     out = []
     for nthreads in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
         numba.set_num_threads(nthreads)
@@ -413,7 +413,7 @@ def test_large_body_list_rebuilt_when_it_moves_its_skin():
 
 # ====================================================================== the scheme itself
 def two_body_reference(mat, v, nsteps, dt, gamma_on=True):
-    """Independent velocity Verlet (SPEC §2.6) of a head-on pair along z with the SPEC §2.1 force,
+    """Independent velocity Verlet (docs/model.md §2.6) of a head-on pair along z with the docs/model.md §2.1 force,
     the velocity-dependent damping evaluated at the half-step velocities (granmech.integrator docs)."""
     R = mat.radius
     m = sphere_mass(R, mat.density)
@@ -447,7 +447,7 @@ def two_body_reference(mat, v, nsteps, dt, gamma_on=True):
 @pytest.mark.parametrize("kw", [dict(gamma=0.0, A=0.0), dict(A=0.0), dict()])
 def test_two_body_matches_independent_verlet(kw):
     """A head-on collision followed step by step: the engine equals an independent numpy
-    velocity Verlet of the SPEC force to round-off (Hertz, + DMT, + viscoelastic damping)."""
+    velocity Verlet of the docs/model.md §2.1 force to round-off (Hertz, + DMT, + viscoelastic damping)."""
     mat = MAT.replace(**kw)
     v = 0.5
     R = mat.radius
@@ -466,7 +466,7 @@ def test_two_body_matches_independent_verlet(kw):
 
 def test_gravity_free_fall_and_ledger():
     """Constant force: Verlet is exact, z = z0 + v0 t + g t^2/2, v = v0 + g t; the ledger keeps
-    -g sum m z (SPEC §2.6, optional gravity)."""
+    -g sum m z (docs/model.md §2.6, optional gravity)."""
     g = -9.81
     x = np.array([[10 * R0, 10 * R0, 5 * R0]])
     st = State.from_positions(x, Box(20 * R0, 20 * R0, 0, 20 * R0), MAT)
@@ -517,7 +517,7 @@ def test_unwrapped_initial_positions_are_wrapped():
     assert F[1, 0] < 0 < F[2, 0]
 
 
-# ====================================================================== friction stability (SPEC §2.5)
+# ====================================================================== friction stability (docs/model.md §2.5)
 #: "at rest" thresholds: 1e-6 m/s for the half-step speed; the same surface speed for the spin,
 #: |w| R < 1e-6 m/s, i.e. |w| < 1e-6 m/s / 0.76 um = 1.3 rad/s
 V_REST = 1e-6
@@ -573,7 +573,7 @@ def test_fcc_cluster_has_twelve_contacts():
 
 
 def test_compacted_cluster_at_rest_stays_at_rest_default_eta():
-    """SPEC §2.5: a grain with ~12 contacts must be stable at the default dt and eta.
+    """docs/model.md §2.5: a grain with ~12 contacts must be stable at the default dt and eta.
     (With the former defaults, eta dt/m_eff = 0.225/0.223/0.223, this failed: the half-step
     spin of an inner grain flipped sign every step growing x1.4 per step from round-off and
     saturated at ~350 rad/s while the full-step spins stayed ~1e-5 rad/s.)"""
@@ -790,7 +790,7 @@ def test_crossover_speed_sets_the_sliding_law():
     assert ft == approx(mat.eta_slide * u, rel=1e-9)
 
 
-# ====================================================================== time step (SPEC §2.5)
+# ====================================================================== time step (docs/model.md §2.5)
 def test_unstable_dt_refused():
     st = fcc_cluster(MAT, cells=(3, 3, 2))
     with pytest.raises(ParameterError) as ei:
@@ -824,7 +824,7 @@ def test_check_timestep_report_values():
     assert rep["eta_dt_over_meff_sliding"] == approx(MAT.eta_slide * dt / (m / 7), rel=1e-12)
     assert rep["eta_dt_over_meff_rolling"] == approx(MAT.eta_roll * dt / (I / 2), rel=1e-12)
     assert rep["eta_dt_over_meff_twisting"] == approx(MAT.eta_twist * dt / (I / 2), rel=1e-12)
-    # the default step: min(t_c(30 m/s)/20, T_equ/50), the SPEC's "~0.05-0.1 ns" scale
+    # the default step: min(t_c(30 m/s)/20, T_equ/50), the "~0.05-0.1 ns" scale of docs/model.md §2.6
     assert DT0 == approx(min(tc / 20, teq / 50), rel=1e-12)
     assert 0.05e-9 <= DT0 <= 0.15e-9
 

@@ -1,6 +1,6 @@
-"""Material parameters and derived quantities (SPEC §1, §2.1).
+"""Material parameters and derived quantities (docs/model.md §1, §2.1).
 
-Expected values are the SPEC's numbers or closed forms written out here
+Expected values are the numbers of docs/model.md §1 or closed forms written out here
 (see conftest.py), never the engine's own output.
 """
 
@@ -19,7 +19,7 @@ from granmech.material import Material, ParameterError
 
 # ------------------------------------------------------------------ defaults
 def test_defaults_are_the_spec_table(mat):
-    """SPEC §1 table."""
+    """docs/model.md §1 table."""
     assert mat.radius == 0.76e-6
     assert mat.density == 2000.0
     assert mat.youngs_modulus == 54e9
@@ -30,7 +30,7 @@ def test_defaults_are_the_spec_table(mat):
 
 
 def test_default_derived_numbers_four_digits(mat):
-    """The SPEC's quoted numbers, to 4 digits.
+    """The numbers quoted in docs/model.md §1, to 4 digits.
 
     f_adh = 4 pi (R/2) gamma = 2.3876e-7 N; delta_equ = (9 pi^2 gamma^2 (R/2)/M^2)^(1/3)
     = 4.779e-10 m; E_break = f_adh delta_equ = 1.141e-16 J; m = rho 4/3 pi R^3 = 3.6776e-15 kg.
@@ -43,7 +43,7 @@ def test_default_derived_numbers_four_digits(mat):
 
 
 def test_default_derived_match_closed_forms(mat):
-    """Every derived quantity against its formula (SPEC §1-2), to round-off."""
+    """Every derived quantity against its formula (docs/model.md §1-2), to round-off."""
     rr = R0 / 2
     M = reduced_modulus()
     G = shear_modulus()
@@ -58,7 +58,7 @@ def test_default_derived_match_closed_forms(mat):
     assert mat.E_break() == approx(fa * de, rel=1e-13)
     assert mat.inertia() == approx(0.4 * m * R0**2, rel=1e-14)
     assert mat.grain_volume == approx(4 / 3 * math.pi * R0**3, rel=1e-14)
-    # saturated friction laws, SPEC §2.2-2.4, at delta_equ
+    # saturated friction laws, docs/model.md §2.2-2.4, at delta_equ
     a = math.sqrt(de * rr)
     assert mat.contact_radius(de) == approx(a, rel=1e-14)
     assert mat.sliding_force(de) == approx(G * math.pi * a * a / 2, rel=1e-13)
@@ -67,7 +67,7 @@ def test_default_derived_match_closed_forms(mat):
 
 
 def test_delta_equ_is_force_balance(mat):
-    """At delta_equ the Hertz repulsion (4/3) M sqrt(R_red) delta^(3/2) equals f_adh (SPEC §2.1)."""
+    """At delta_equ the Hertz repulsion (4/3) M sqrt(R_red) delta^(3/2) equals f_adh (docs/model.md §2.1)."""
     rr = mat.reduced_radius()
     de = mat.delta_equ()
     rep = 4.0 / 3.0 * reduced_modulus() * math.sqrt(rr) * de**1.5
@@ -131,7 +131,7 @@ def test_hertz_time_prefactor():
 
 
 def test_grain_projectile_pair(mat):
-    """Projectile (SPEC §4): radius 3R, mass 27 m: R_red = 3R/4, mu = 27 m/28."""
+    """Projectile (docs/model.md §4): radius 3R, mass 27 m: R_red = 3R/4, mu = 27 m/28."""
     m = sphere_mass(R0)
     assert mat.mass(3 * R0) == approx(27 * m, rel=1e-14)
     assert mat.reduced_radius(R0, 3 * R0) == approx(0.75 * R0, rel=1e-15)
@@ -141,7 +141,7 @@ def test_grain_projectile_pair(mat):
 
 
 def test_friction_masses_and_eta_ratios(mat):
-    """SPEC §2.5: m_eff = (2/7) m_i m_j/(m_i+m_j) (sliding), I_i I_j/(I_i+I_j) (rotations)."""
+    """docs/model.md §2.5: m_eff = (2/7) m_i m_j/(m_i+m_j) (sliding), I_i I_j/(I_i+I_j) (rotations)."""
     m = sphere_mass(R0)
     I = 0.4 * m * R0**2
     assert mat.friction_mass_sliding() == approx(2 / 7 * m / 2, rel=1e-14)
@@ -154,7 +154,7 @@ def test_friction_masses_and_eta_ratios(mat):
 
 
 def test_crossover_rates(mat):
-    """Crossover of the regularised laws at delta_equ: threshold / eta (SPEC §2.5)."""
+    """Crossover of the regularised laws at delta_equ: threshold / eta (docs/model.md §2.5)."""
     rr, de, G = R0 / 2, delta_equ(R0 / 2), shear_modulus()
     a = math.sqrt(rr * de)
     c = mat.crossover_rates()

@@ -1,4 +1,4 @@
-"""Tests of the porous-target builder (SPEC §3, granmech/target.py)."""
+"""Tests of the porous-target builder (docs/model.md §3, granmech/target.py)."""
 
 from __future__ import annotations
 

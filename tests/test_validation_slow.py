@@ -4,12 +4,12 @@ Not part of the default suite (minutes, not seconds).  Every expected value
 comes from an equation or an independent computation, never from an earlier
 run of the code:
 
-1. a head-on collision (SPEC §2.1, friction off) against the dt -> 0
+1. a head-on collision (docs/model.md §2.1, friction off) against the dt -> 0
    reference, the same law solved as an ODE by scipy (DOP853, rtol 1e-12,
    exact event location; ``benchmarks/collision_reference.py``): restitution
    and contact time to 1e-4 at 0.1-30 m/s for three materials, and the
    sticking velocity to 1e-4;
-2. the paper's target (SPEC §3: 93 R, phi = 0.267, about 51,000 grains),
+2. the paper's target (docs/model.md §3: 93 R, phi = 0.267, about 51,000 grains),
    checked by an independent k-d tree: grain count, filling factor, the tree
    of contacts at 2R - delta_equ, no other overlap, homogeneous up to both
    faces;
@@ -100,7 +100,7 @@ def test_paper_target_geometry(paper_target):
     g = st.types == GRAIN
     x = st.x[g]
     n = len(x)
-    # SPEC §3 step 5: N = phi L^3 / V_grain
+    # docs/model.md §3 step 5: N = phi L^3 / V_grain
     assert n == round(PHI * L**3 / V_GRAIN)
     assert n * V_GRAIN / L**3 == pytest.approx(PHI, abs=1 / n)
     assert np.all(x[:, 2] >= R * (1 - 1e-12)) and np.all(x[:, 2] <= L - R * (1 - 1e-12))
@@ -110,13 +110,13 @@ def test_paper_target_geometry(paper_target):
     d = x[pairs[:, 0]] - x[pairs[:, 1]]
     d[:, :2] -= L * np.round(d[:, :2] / L)
     dist = np.sqrt((d * d).sum(axis=1))
-    # ... all of them contacts at the equilibrium distance 2R - delta_equ (SPEC §3 step 4)
+    # ... all of them contacts at the equilibrium distance 2R - delta_equ (docs/model.md §3 step 4)
     np.testing.assert_allclose(dist, 2.0 * R - MAT.delta_equ(), rtol=0, atol=1e-12)
     # ... forming one tree: N - 1 contacts, connected
     assert len(pairs) == n - 1
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     assert connected_components(graph, directed=False)[0] == 1
-    # homogeneous up to both faces (SPEC §3): centre density of the outer 3R
+    # homogeneous up to both faces (docs/model.md §3): centre density of the outer 3R
     # within 5 % of the bulk (the skins were 15 % denser without the correction)
     z = x[:, 2]
     bulk = np.count_nonzero((z > 10 * R) & (z < L - 10 * R)) / (L - 20 * R)
@@ -129,7 +129,7 @@ def test_paper_target_geometry(paper_target):
 # 3. the 30 m/s impact into the paper's target (the first 2 us)
 # =========================================================================
 V0 = 30.0
-M_PROJ = 27.0 * MAT.density * V_GRAIN     # SPEC §4: radius 3R, mass 27 m
+M_PROJ = 27.0 * MAT.density * V_GRAIN     # docs/model.md §4: radius 3R, mass 27 m
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""Analysis of impact runs from plain numpy arrays (SPEC §5).
+"""Analysis of impact runs from plain numpy arrays (docs/model.md §5).
 
 Every analysis is an object: parameters at construction, ``compute(...)``
 returns the object, results are read-only properties and ``results()`` (a

@@ -1,6 +1,6 @@
 """Geometry shared by the analyses: frames, periodic distances, sphere volumes.
 
-The box is periodic in x on [0, lx) and y on [0, ly) and open in z (SPEC §2.6).
+The box is periodic in x on [0, lx) and y on [0, ly) and open in z (docs/model.md §2.6).
 """
 
 from __future__ import annotations
@@ -141,7 +141,7 @@ def contact_pairs(x: np.ndarray, radius: np.ndarray, lx: float, ly: float, tol: 
 
 def local_filling_factor(x: np.ndarray, lx: float, ly: float, R: float, count_radius_R: float = 5.0,
                          centres: np.ndarray | None = None) -> np.ndarray:
-    """Local filling factor of each point (SPEC §3 step 2).
+    """Local filling factor of each point (docs/model.md §3 step 2).
 
     phi_loc = (number of grain centres ``x`` within ``count_radius_R`` R of the
     point, itself included) * V_grain / ((4/3) pi (count_radius_R R)^3), with

@@ -1,4 +1,4 @@
-r"""Compaction of the target under the impact point (SPEC §5.4) and per-grain local compaction.
+r"""Compaction of the target under the impact point (docs/model.md §5.4) and per-grain local compaction.
 
 Profile delta phi(z)
 --------------------
@@ -26,10 +26,10 @@ its two ends interpolated linearly between the bin centres where the profile
 crosses delta phi_max/e (the end of the profile if it never does:
 ``compaction_width_truncated``). Ringl et al., PRE 86, 061313 (2012), Sec. V.
 
-Per-grain local compaction (for the cross-section figure, SPEC §5.3)
+Per-grain local compaction (for the cross-section figure, docs/model.md §5.3)
 ---------------------------------------------------------------------
 phi_loc = (number of grain centres within 5 R, itself included) * V_grain /
-((4/3) pi (5R)^3) in each frame (the measure of the target builder, SPEC §3);
+((4/3) pi (5R)^3) in each frame (the measure of the target builder, docs/model.md §3);
 relative local compaction = phi_loc,final / phi_loc,initial - 1 of the same
 grain (matched by id).
 """
@@ -94,7 +94,7 @@ def _as_mask(select, n):
 
 
 class Compaction(Analysis):
-    """delta phi(z) in the cylinder under the impact point, delta phi_max and w_mod (SPEC §5.4).
+    """delta phi(z) in the cylinder under the impact point, delta phi_max and w_mod (docs/model.md §5.4).
 
     Parameters (SI)
     ---------------

@@ -1,4 +1,4 @@
-r"""The crater left by the impact: diameter, depth, aspect ratio, volume, cross-section (SPEC §5.3).
+r"""The crater left by the impact: diameter, depth, aspect ratio, volume, cross-section (docs/model.md §5.3).
 
 Definition (robust against the pores of a porous target)
 --------------------------------------------------------
@@ -27,7 +27,7 @@ Definition (robust against the pores of a porous target)
 4. Flood fill: the layers whose centres lie less than ``cap_R`` (default
    1 R) below the surface are the *cap* layers: they hold only the caps of
    the highest grains (grain centres lie at least R below the surface,
-   SPEC §3), so their filling factor is low and noisy. The crater is the
+   docs/model.md §3), so their filling factor is low and noisy. The crater is the
    union of the 6-connected components of emptied cells -- restricted to
    z < z_surface below the cap layers, to the target's height range and to
    the cylinder rho <= ``search_radius_R`` around the axis (default
@@ -275,7 +275,7 @@ class Crater(Analysis):
 
     # -- figure ----------------------------------------------------------------------------------
     def figure(self, slab_R: float = 4.0, count_radius_R: float = 5.0, vmin: float = -0.1, vmax: float = 0.1):
-        """Cross-section through the impact axis coloured by relative local compaction (SPEC §5.3)."""
+        """Cross-section through the impact axis coloured by relative local compaction (docs/model.md §5.3)."""
         self._get_check()
         final, initial, lx, ly, axis = self._frames
         R = self.R

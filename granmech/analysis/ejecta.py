@@ -1,4 +1,4 @@
-r"""Ejecta: selection, yield, distributions, fits and clusters (SPEC §5.5).
+r"""Ejecta: selection, yield, distributions, fits and clusters (docs/model.md §5.5).
 
 Selection: a body is ejected when it is a grain (type 1), its centre lies
 above the original surface (z > z_surface) and it moves upward (v_z > 0)
@@ -214,7 +214,7 @@ def fit_maxwell_lsq(E, bins_per_decade: int = 5, min_samples: int = 20) -> dict:
 
 
 def fit_yield_linear(v, Y) -> dict:
-    """Fit Y = alpha v through the origin across runs (SPEC §5.5): alpha [s/m], error, r^2."""
+    """Fit Y = alpha v through the origin across runs (docs/model.md §5.5): alpha [s/m], error, r^2."""
     v = np.asarray(v, dtype=float)
     Y = np.asarray(Y, dtype=float)
     ok = np.isfinite(v) & np.isfinite(Y)
@@ -495,7 +495,7 @@ class EjectaDistributions(Analysis):
 
 
 class Ejecta(Analysis):
-    """Ejecta of one run: selection, yield, raw sample, and its distributions (SPEC §5.5).
+    """Ejecta of one run: selection, yield, raw sample, and its distributions (docs/model.md §5.5).
 
     Parameters (SI)
     ---------------

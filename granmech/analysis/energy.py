@@ -1,4 +1,4 @@
-r"""Energy budget of the impact: where the projectile's energy went (SPEC §5.7).
+r"""Energy budget of the impact: where the projectile's energy went (docs/model.md §5.7).
 
 Input: the ledger time series as a dict of equal-length arrays [J, t in s]
 (written by :mod:`granmech.impact`, columns of ``granmech.impact.LEDGER``):

@@ -33,7 +33,7 @@ STYLE = {
     "savefig.bbox": "tight",
 }
 
-#: Diverging map for relative local compaction: blue (-) -> green (0) -> red (+) (SPEC §5.3).
+#: Diverging map for relative local compaction: blue (-) -> green (0) -> red (+) (docs/model.md §5.3).
 COMPACTION_CMAP = LinearSegmentedColormap.from_list(
     "granmech_compaction", ["#1f3fff", "#1fa83f", "#ff2a1f"]).with_extremes(bad="0.7")  # grey: no initial match
 

@@ -1,4 +1,4 @@
-r"""Stopping of the projectile: the Poncelet-type drag law, the stop and the depth (SPEC §5.1, §5.2, §2.5).
+r"""Stopping of the projectile: the Poncelet-type drag law, the stop and the depth (docs/model.md §5.1, §5.2, §2.5).
 
 Drag law (Ringl, Bringa & Urbassek, PRE 86, 061313 (2012), Sec. III A)
 ----------------------------------------------------------------------
@@ -87,7 +87,7 @@ same window: slope b = f/m_p for alpha = 2, r^2, and the effective
 m_p/f = 1/b [m] (a length), used for the ballistic prediction. Its errors get
 the same correction for correlated residuals.
 
-Stop (SPEC §2.5, §4)
+Stop (docs/model.md §2.5, §4)
 --------------------
 * energy criterion ``"E_th"`` (the paper's): the first time the kinetic energy falls below
   E_th (default 1e-16 J; v_th = sqrt(2 E_th/m_p)), interpolated linearly
@@ -106,9 +106,9 @@ Stop (SPEC §2.5, §4)
 The stop is whichever comes first (``stop_criterion`` says which); the depth is
 reported at both. Penetration depth D = (z_surface - z_centre)/R (centre) and
 D_tip = (z_surface - (z_centre - R_p))/R (leading point), from the original
-surface (the top face of the build volume, SPEC §3). Figures use the centre.
+surface (the top face of the build volume, docs/model.md §3). Figures use the centre.
 
-Ballistic prediction (SPEC §5.2): D_ball = (m_p/f) ln(v0/v_th) with m_p/f from
+Ballistic prediction (docs/model.md §5.2): D_ball = (m_p/f) ln(v0/v_th) with m_p/f from
 the linear (alpha = 2) fit; the ratio D/D_ball (< 1 when adhesion helps to stop).
 """
 
@@ -789,9 +789,9 @@ class Stopping(Analysis):
         return fig
 
 
-# --- study-level fits across runs (SPEC §5.2) ------------------------------------------------------
+# --- study-level fits across runs (docs/model.md §5.2) ------------------------------------------------------
 def fit_depth_log_speed(v, D) -> dict:
-    """Fit D = a + b ln(v / (1 m/s)) across runs (SPEC §5.2); D in any unit (R).
+    """Fit D = a + b ln(v / (1 m/s)) across runs (docs/model.md §5.2); D in any unit (R).
 
     Returns slope b, intercept a, their errors and r^2; None values with a reason
     for fewer than 3 runs.
@@ -808,7 +808,7 @@ def fit_depth_log_speed(v, D) -> dict:
 
 
 def fit_depth_inverse_phi(phi, D) -> dict:
-    """Test D proportional to 1/phi across runs (SPEC §5.2).
+    """Test D proportional to 1/phi across runs (docs/model.md §5.2).
 
     Fits D = c/phi (least squares through the origin in 1/phi) and the free
     power law D = A phi^(-p) (OLS in logs). Returns c, c_err, r2 of the 1/phi

@@ -84,7 +84,7 @@ def analyze_arrays(projectile: dict, first, last, lx: float, ly: float, z_surfac
                    density: float = SILICA.density, strict: bool = False, stopping: dict | None = None,
                    crater: dict | None = None, compaction: dict | None = None, ejecta: dict | None = None,
                    creep: dict | None = None) -> dict:
-    """Every measurement of one impact (SPEC §5) as a flat, JSON-serialisable dict.
+    """Every measurement of one impact (docs/model.md §5) as a flat, JSON-serialisable dict.
 
     Parameters (SI)
     ---------------
