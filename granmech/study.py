@@ -403,7 +403,7 @@ def _expand(values: dict, block: str, where: str) -> list[Point]:
 
 
 def _validate_target(t: dict, where: str) -> dict:
-    from .target import PHI_MAX, _surface_mode, _validate, n_grains_for
+    from .target import PHI_MAX, surface_mode, validate_params, n_grains_for
 
     t = {**TARGET_DEFAULTS, **t}
     if t["phi"] is None:
@@ -414,9 +414,9 @@ def _validate_target(t: dict, where: str) -> dict:
                              f"reaches at most PHI_MAX = {PHI_MAX} (tree growth stalls near 0.38-0.40, "
                              f"docs/target.md)")
     try:
-        phi, side, height, seed, tries, rloc = _validate(t["phi"], t["side_R"], t["height_R"], t["target_seed"],
+        phi, side, height, seed, tries, rloc = validate_params(t["phi"], t["side_R"], t["height_R"], t["target_seed"],
                                                          t["max_tries"], t["local_radius_R"])
-        mode = _surface_mode(t["surface_correction"])
+        mode = surface_mode(t["surface_correction"])
         mat = Material(gamma=t["gamma"])
     except ParameterError as e:
         msg = str(e).replace("seed must", "target_seed must", 1)

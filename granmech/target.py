@@ -532,7 +532,9 @@ def _check_number(name: str, value, unit: str) -> float:
     return v
 
 
-def _validate(phi, side_R, height_R, seed, max_tries, local_radius_R):
+def validate_params(phi, side_R, height_R, seed, max_tries, local_radius_R):
+    """The builder's parameters checked (units in every message); returns them normalised
+    (height_R None -> side_R; seed and max_tries as int)."""
     phi = _check_number("phi", phi, "filling factor, dimensionless")
     if not (0.0 < phi <= PHI_MAX):
         raise ParameterError(
@@ -568,7 +570,8 @@ SURFACE_CORRECTIONS = ("none", "fraction", "fraction_volume", "mirror")
 DEFAULT_SURFACE_CORRECTION = "mirror"
 
 
-def _surface_mode(surface_correction) -> str:
+def surface_mode(surface_correction) -> str:
+    """The surface-correction mode named by ``surface_correction`` (True -> the default)."""
     if isinstance(surface_correction, (bool, np.bool_)):
         return DEFAULT_SURFACE_CORRECTION if surface_correction else "none"
     if isinstance(surface_correction, str) and surface_correction in SURFACE_CORRECTIONS:
@@ -618,9 +621,9 @@ def build_target(material: Material, phi: float, side_R: float = 93.0, height_R:
         the result violates the construction (overlap deeper than delta_equ,
         a centre outside [R, Lz - R]) -- a bug, never a warning.
     """
-    phi, side_R, height_R, seed, max_tries, local_radius_R = _validate(
+    phi, side_R, height_R, seed, max_tries, local_radius_R = validate_params(
         phi, side_R, height_R, seed, max_tries, local_radius_R)
-    mode = _surface_mode(surface_correction)
+    mode = surface_mode(surface_correction)
     R = material.radius
     L, Lz = side_R * R, height_R * R
     delta = material.delta_equ()
