@@ -224,7 +224,6 @@ def target(phi: float = typer.Option(..., "--phi", help="filling factor (paper: 
     """Build a porous target (docs/model.md §3) and write it to an HDF5 file."""
     from tqdm import tqdm
 
-    from .io import save_target
     from .target import build_target, describe, n_grains_for
 
     if out.exists() and not overwrite:
@@ -254,7 +253,7 @@ def target(phi: float = typer.Option(..., "--phi", help="filling factor (paper: 
         from .target import settle_check
 
         tg.checks.update(settle_check(tg.to_state(), mat, steps=settle))
-    save_target(out, tg.to_state(), mat, tg.params, tg.checks, overwrite=overwrite)
+    tg.save(out, overwrite=overwrite)
     if json_out:
         typer.echo(_json(tg.checks))
     else:
@@ -316,45 +315,9 @@ def export(file: Path = typer.Argument(..., help="a granmech HDF5 file"),
     typer.echo(f"wrote {n} frame(s) to {out}")
 
 
-def _impact_progress(quiet: bool, t_max: float):
-    """A progress bar over simulated time: steps/s, projectile speed and depth."""
-    if quiet:
-        return None, None
-    import time as _time
-
-    from tqdm import tqdm
-
-    bar = tqdm(total=round(t_max * 1e6, 3), unit="us", desc="impact", file=sys.stderr,
-               dynamic_ncols=True, bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} us "
-                                              "[{elapsed}<{remaining}] {postfix}")
-    state = {"t": _time.perf_counter(), "step": None}
-
-    def progress(run):
-        now = _time.perf_counter()
-        if now - state["t"] < 0.5:
-            return
-        s = run.state
-        rate = 0.0 if state["step"] is None else (s.step - state["step"]) / max(now - state["t"], 1e-9)
-        state["t"], state["step"] = now, s.step
-        v = math.sqrt(run.series["vx"][-1] ** 2 + run.series["vy"][-1] ** 2 + run.series["vz"][-1] ** 2)
-        d, _ = run.depth_R(run.series["z"][-1])
-        bar.n = round(s.time * 1e6, 3)
-        bar.set_postfix_str(f"{rate:.0f} steps/s v={v:.3g} m/s depth={d:.2f} R"
-                            + (" stopped" if run.result["stopped"] else ""), refresh=True)
-
-    return bar, progress
-
-
 def _run_impact(run, quiet: bool):
-    from .impact import summary_lines
-
-    bar, progress = _impact_progress(quiet, run.config.t_max)
-    try:
-        run.run(progress=progress)
-    finally:
-        if bar is not None:
-            bar.close()
-    return summary_lines(run)
+    run.run(progress=not quiet)
+    return run.summary().splitlines()
 
 
 @app.command()
@@ -380,19 +343,16 @@ def impact(target_file: Optional[Path] = typer.Argument(None, help="target HDF5 
            quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
            json_out: bool = typer.Option(False, "--json", help="print the result as JSON")):
     """Shoot the projectile into a target (docs/model.md §4): to the stop and beyond."""
-    from .config import ImpactConfig
-    from .impact import ImpactRun, setup_impact
+    from .experiments import Impact
 
     if resume is not None:
-        run = ImpactRun.resume(resume)
+        run = Impact.resume(resume)
     else:
         if target_file is None:
             _fail("a TARGET file is required (or --resume RUN)")
         if out is None:
             _fail("-o/--output (the run file) is required")
         over = {}
-        if v is not None:
-            over["v"] = v
         if offset is not None:
             try:
                 over["offset_R"] = tuple(float(t) for t in offset.split(","))
@@ -408,20 +368,18 @@ def impact(target_file: Optional[Path] = typer.Argument(None, help="target HDF5 
                              omega_twist_star)
         if A is not None:
             mat_over["A"] = A
-        if config is not None:
-            cfg = ImpactConfig.from_toml(config, over)
-        else:
-            if "v" not in over:
-                _fail("--v (impact speed in m/s) is required (or --config with v)")
-            cfg = ImpactConfig.from_dict(over)
+        if config is None and v is None:
+            _fail("--v (impact speed in m/s) is required (or --config with v)")
         if mat_over:
-            cfg.material = {**cfg.material, **mat_over}
-            cfg.__post_init__()
-        run = setup_impact(target_file, cfg, out, overwrite=overwrite)
+            from .experiments import impact_config
+
+            base = impact_config(config, v=v, **over)
+            over["material"] = {**base.material, **mat_over}
+        run = Impact(target_file, v=v, out=out, config=config, overwrite=overwrite, **over)
     if not quiet:
         from .timestep import format_report
 
-        typer.echo(format_report(run.sim.timestep_report), err=True)
+        typer.echo(format_report(run.experiment.sim.timestep_report), err=True)
     lines = _run_impact(run, quiet)
     if json_out:
         typer.echo(_json(run.result))
@@ -439,33 +397,26 @@ def demo(out_dir: Path = typer.Option(Path("granmech-demo"), "-o", "--output", h
          seed: int = typer.Option(1, "--seed", help="target seed"),
          quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bars")):
     """A small target, one impact, the summary (and the figures of the run)."""
-    from .config import ImpactConfig
-    from .impact import setup_impact
-    from .io import save_target
+    from .experiments import Impact
     from .target import build_target, describe
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    mat = Material()
     typer.echo(f"building a {side:g} R target at phi = {phi:g} ...")
-    tg = build_target(mat, phi, side_R=side, seed=seed)
-    tpath = out_dir / "target.h5"
-    save_target(tpath, tg.to_state(), mat, tg.params, tg.checks, overwrite=True)
+    tg = build_target(Material(), phi, side_R=side, seed=seed)
+    tpath = tg.save(out_dir / "target.h5", overwrite=True)
     typer.echo(describe(tg.checks))
-    cfg = ImpactConfig(v=v, t_max=30e-6, plateau_depth_R=0.25, plateau_window=2e-6, t_after_stop=1e-6,
-                       frame_every=2e-6)
-    run = setup_impact(tpath, cfg, out_dir / "run.h5", overwrite=True)
-    typer.echo(f"impact at {v:g} m/s, dt = {run.sim.dt:.4g} s ...")
+    run = Impact(tg, v=v, out=out_dir / "run.h5", overwrite=True, t_max=30e-6, plateau_depth_R=0.25,
+                 plateau_window=2e-6, t_after_stop=1e-6, frame_every=2e-6)
+    typer.echo(f"impact at {v:g} m/s, dt = {run.experiment.sim.dt:.4g} s ...")
     lines = _run_impact(run, quiet)
     typer.echo("\n".join(lines))
-    from .analysis.runfile import analyze_run
-
-    res = analyze_run(run.out, figures_dir=out_dir / "figures")
+    res = run.analyze(figures=out_dir / "figures")
     typer.echo("analysis:")
     for k in ("poncelet_alpha", "m_over_f", "crater_diameter_R", "crater_depth_R", "compaction_max",
               "compaction_width_R", "ejecta_yield"):
         v = res.get(k)
-        typer.echo(f"  {k:24s} {v if v is not None else 'null (' + res['reasons'].get(k, '') + ')'}")
-    typer.echo(f"files: {tpath}, {run.out}; figures: {', '.join(str(p) for p in res['figures'])}")
+        typer.echo(f"  {k:24s} {v if v is not None else 'null (' + res.reasons.get(k, '') + ')'}")
+    typer.echo(f"files: {tpath}, {run.out}; figures: {', '.join(str(p) for p in res.figures)}")
 
 
 @app.command()
@@ -474,11 +425,9 @@ def analyze(run_file: Path = typer.Argument(..., help="an impact run HDF5 file")
             json_out: bool = typer.Option(False, "--json", help="print JSON (SI unless the key says _R)"),
             figures: Optional[Path] = typer.Option(None, "--figures", help="write the figures into DIR")):
     """Every analysis of one impact: stopping law, penetration, crater, compaction, ejecta, energy."""
-    from .analysis.runfile import analyze_run
+    from .experiments import analyze as analyze_file
 
-    if figures is not None:
-        figures.mkdir(parents=True, exist_ok=True)
-    res = analyze_run(run_file, figures_dir=figures)
+    res = analyze_file(run_file, figures=figures).to_dict()
     if json_out:
         typer.echo(_json(res))
         return
@@ -499,17 +448,22 @@ def sweep(sweep_file: Path = typer.Argument(..., help="sweep TOML file (grid and
                                                   help="address of a Dask scheduler (default: a local cluster)"),
           workers: Optional[int] = typer.Option(None, "--workers", help="local workers (default: one per core)"),
           threads: Optional[int] = typer.Option(None, "--threads",
-                                                help="numba threads per worker (default: cores // workers)"),
+                                                help="numba threads per worker (default: cores // workers; "
+                                                     "serial: the process's setting)"),
           out: Path = typer.Option(Path("sweep"), "-o", "--output", help="sweep directory"),
+          executor: str = typer.Option("dask", "--executor",
+                                       help="dask (a Dask cluster) | serial (one point after the other in "
+                                            "this process, no Dask)"),
           quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar")):
-    """Run every missing point of a sweep on Dask; write results.csv and results.parquet."""
-    from .study import SweepSpec, run_sweep
+    """Run every missing point of a sweep (on Dask, or serially); write results.csv and results.parquet."""
+    from .study import SweepSpec, check_executor, run_sweep
 
+    check_executor(executor, scheduler, workers, threads)
     spec = SweepSpec.from_toml(sweep_file)
     n = len(spec.points())
-    typer.echo(f"sweep '{spec.name}': {n} point(s) -> {out}", err=True)
+    typer.echo(f"sweep '{spec.name}': {n} point(s) -> {out} ({executor})", err=True)
     df = run_sweep(spec, out, scheduler=scheduler, workers=workers, threads_per_worker=threads,
-                   progress=not quiet)
+                   progress=not quiet, executor=executor)
     counts = df["status"].value_counts().to_dict()
     typer.echo(f"{len(df)} rows ({', '.join(f'{v} {k}' for k, v in sorted(counts.items()))}) in "
                f"{df.attrs.get('wall_s', 0.0):.1f} s; table: {out / 'results.csv'}, {out / 'results.parquet'}")

@@ -8,22 +8,20 @@ at the impact point (box centre plus an offset), moving straight down at v.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import time
 import warnings
 from pathlib import Path
 
-import h5py
 import numpy as np
 
-from . import __version__
 from .config import ImpactConfig
 from .integrator import Simulation
-from .io import (atomic_h5, load_target, open_run, read_box, read_dict_attrs, read_material,
-                 write_box, write_dict_attrs, write_frame, write_header, write_material)
+from .io import LEDGER, SERIES, Checkpoint, RunRecord, load_target, read_run, write_run
 from .material import Material, ParameterError
-from .state import ARRAY_FIELDS, PROJECTILE, State
+from .state import PROJECTILE, State
 
 #: projectile radius in grain radii (docs/model.md §4)
 PROJECTILE_RADIUS_R = 3.0
@@ -66,13 +64,6 @@ def add_projectile(state: State, material: Material, v: float, offset_R=(0.0, 0.
 # =========================================================================
 # the experiment
 # =========================================================================
-
-#: columns of the projectile time series (SI)
-SERIES = ("t", "x", "y", "z", "vx", "vy", "vz", "ke")
-#: columns of the energy ledger (SI, J except t)
-LEDGER = ("t", "ke_trans", "ke_rot", "e_elastic", "e_adhesive", "e_gravity", "w_normal", "w_slide",
-          "w_roll", "w_twist", "total", "ke_projectile")
-
 
 def draw_offset(radius_R: float, seed: int) -> tuple[float, float]:
     """An offset uniform in a disc of radius ``radius_R`` [R] (numpy PCG64(seed))."""
@@ -128,7 +119,7 @@ class ImpactRun:
                        "depth_plateau_R": None, "depth_tip_plateau_R": None,
                        "penetration_depth_R": None, "penetration_depth_tip_R": None,
                        "t_end": None, "end_reason": None, "bottom_warning": False,
-                       "wall_s": 0.0, "steps": 0}
+                       "wall_s": 0.0, "cpu_s": 0.0, "steps": 0}
         self.z_bottom = float(np.min(state.x[state.types == 1, 2])) if np.any(state.types == 1) else 0.0
         self.e_projectile0 = None
         self.next_frame_t = 0.0
@@ -211,19 +202,20 @@ class ImpactRun:
         self._frame()
         self.next_frame_t = self.config.frame_every
 
-    def run(self, progress=None, kill_after_steps: int | None = None) -> dict:
+    def run(self, progress=None, checkpoints: bool = True, kill_after_steps: int | None = None) -> dict:
         """Run to the end criterion; ``progress(run)`` is called after each chunk.
 
-        ``kill_after_steps``: for tests, stop (as if killed) after writing the
-        checkpoint that follows this many steps.
+        checkpoints : rewrite the run file at the configured cadence (else only at the end)
+        kill_after_steps : for tests, stop (as if killed) after writing the
+            checkpoint that follows this many steps.
         """
         cfg, sim = self.config, self.sim
         if self.e_projectile0 is None:
             self.start()
-        t_wall0 = time.perf_counter()
+        t_wall0, t_cpu0 = time.perf_counter(), time.process_time()
         wall_ck = time.perf_counter()
         steps_since_ck = 0
-        wall_before = self.result["wall_s"]
+        wall_before, cpu_before = self.result["wall_s"], self.result["cpu_s"]
         while True:
             reason = self._done()
             if reason is not None:
@@ -239,10 +231,11 @@ class ImpactRun:
                 self._frame()
                 self.next_frame_t += cfg.frame_every
             self.result["wall_s"] = wall_before + time.perf_counter() - t_wall0
+            self.result["cpu_s"] = cpu_before + time.process_time() - t_cpu0
             if progress is not None:
                 progress(self)
-            if steps_since_ck >= cfg.checkpoint_every_steps or \
-                    time.perf_counter() - wall_ck >= cfg.checkpoint_every_wall:
+            if checkpoints and (steps_since_ck >= cfg.checkpoint_every_steps or
+                                time.perf_counter() - wall_ck >= cfg.checkpoint_every_wall):
                 self.write(final=False)
                 steps_since_ck = 0
                 wall_ck = time.perf_counter()
@@ -251,6 +244,7 @@ class ImpactRun:
         res = self.result
         res["t_end"], res["end_reason"], res["steps"] = self.state.time, reason, self.state.step
         res["wall_s"] = wall_before + time.perf_counter() - t_wall0
+        res["cpu_s"] = cpu_before + time.process_time() - t_cpu0
         self._sample_ledger()
         if not self.frame_times or self.frame_times[-1] != self.state.time:
             self._frame()
@@ -258,139 +252,90 @@ class ImpactRun:
         return res
 
     # ------------------------------------------------------------- file I/O
+    def record(self, final: bool) -> RunRecord:
+        """The run as the file stores it (frames aside)."""
+        sim, nl = self.sim, self.sim.nlist
+        ck = Checkpoint(state=self.state, F=sim.F, T=sim.T, D=sim.D, held=sim.held(), work=sim.work,
+                        x_ref=nl.x_ref, half_skin=nl.half_skin,
+                        x_large_build=nl.x_large_build if nl.x_large_build is not None else nl.x_ref,
+                        builds=nl.stats.builds, large_builds=nl.stats.large_builds,
+                        d_small_at_large_build=sim.d_small_at_large_build, e0=sim.e0,
+                        next_frame_t=self.next_frame_t, e_projectile0=self.e_projectile0,
+                        z_bottom=self.z_bottom)
+        extras = {"E_projectile0": self.e_projectile0, "z_surface": self.z_surface, "R": self.R,
+                  "projectile_radius": self.config.projectile_radius_R * self.R,
+                  "projectile_mass": float(self.state.mass[self._p()]), "v0": self.config.v}
+        return RunRecord(config_json=self.config.to_json(), material=self.material, box=self.state.box,
+                         dt=sim.dt, z_surface=self.z_surface, timestep_report=sim.timestep_report or {},
+                         target_meta=self.target_meta, series=self.series, ledger=self.ledger,
+                         result=self.result, extras=extras, complete=final, checkpoint=ck,
+                         n_frames=self.frames_written, frame_times=self.frame_times)
+
     def write(self, final: bool) -> None:
         """Write the whole run file atomically (frames so far, series, checkpoint)."""
-        previous = self.out if (self.frames_written and self.out.exists()) else None
-        with atomic_h5(self.out, overwrite=True if previous or self.overwrite else False) as f:
-            write_header(f, "impact")
-            f.attrs["complete"] = bool(final)
-            write_material(f, self.material)
-            write_box(f, self.state.box)
-            cg = f.create_group("config")
-            cg.attrs["json"] = self.config.to_json()
-            cg.attrs["code_version"] = __version__
-            cg.attrs["dt"] = self.sim.dt
-            cg.attrs["z_surface"] = self.z_surface
-            cg.attrs["timestep_report"] = json.dumps(self.sim.timestep_report or {})
-            tg = f.create_group("target")
-            write_dict_attrs(tg, {k: v for k, v in self.target_meta.items()}, nested="json")
-            if previous is not None:
-                with h5py.File(previous, "r") as old:
-                    if "frames" in old:
-                        old.copy(old["frames"], f, "frames")
-            for st in self.frames_pending:
-                write_frame(f, st)
-            for name, cols in (("projectile", self.series), ("ledger", self.ledger)):
-                g = f.create_group(name)
-                for k, vals in cols.items():
-                    g.create_dataset(k, data=np.asarray(vals, dtype=np.float64))
-                g.attrs["units"] = json.dumps({k: ("s" if k == "t" else "m" if k in "xyz" else
-                                                   "m/s" if k.startswith("v") else "J") for k in cols})
-            rg = f.create_group("result")
-            write_dict_attrs(rg, {**self.result, "E_projectile0": self.e_projectile0,
-                                  "z_surface": self.z_surface, "R": self.R,
-                                  "projectile_radius": self.config.projectile_radius_R * self.R,
-                                  "projectile_mass": float(self.state.mass[self._p()]),
-                                  "v0": self.config.v, "frame_times": list(self.frame_times)})
-            self._write_checkpoint(f.create_group("checkpoint"))
+        write_run(self.out, self.record(final), self.frames_pending, overwrite=self.overwrite)
         self.frames_written += len(self.frames_pending)
         self.frames_pending = []
-
-    def _write_checkpoint(self, g) -> None:
-        sim, s, nl = self.sim, self.state, self.sim.nlist
-        for name in ARRAY_FIELDS:
-            g.create_dataset(name, data=getattr(s, name))
-        g.create_dataset("F", data=sim.F)
-        g.create_dataset("T", data=sim.T)
-        g.create_dataset("D", data=sim.D)
-        g.create_dataset("held", data=sim.held())
-        g.create_dataset("work", data=sim.work)
-        g.create_dataset("x_ref", data=nl.x_ref)
-        g.create_dataset("half_skin", data=nl.half_skin)
-        g.create_dataset("x_large_build", data=nl.x_large_build if nl.x_large_build is not None
-                         else nl.x_ref)
-        g.attrs["time"] = s.time
-        g.attrs["step"] = s.step
-        g.attrs["builds"] = nl.stats.builds
-        g.attrs["large_builds"] = nl.stats.large_builds
-        g.attrs["d_small_at_large_build"] = sim._d_small_at_large_build
-        g.attrs["e0"] = sim.e0 if sim.e0 is not None else math.nan
-        g.attrs["next_frame_t"] = self.next_frame_t
-        g.attrs["e_projectile0"] = self.e_projectile0
 
     @classmethod
     def resume(cls, path: str | Path) -> "ImpactRun":
         """Continue a run from the checkpoint in its file (bit-identical continuation)."""
         path = Path(path)
-        with open_run(path, kind="impact") as f:
-            if "checkpoint" not in f:
-                raise ValueError(f"'{path}' holds no checkpoint to resume from")
-            if f.attrs.get("complete", False):
-                raise ValueError(f"'{path}' is a finished run; nothing to resume")
-            cfg = ImpactConfig.from_dict(json.loads(f["config"].attrs["json"]))
-            mat = read_material(f)
-            box = read_box(f)
-            g = f["checkpoint"]
-            arrays = {name: g[name][()] for name in ARRAY_FIELDS}
-            state = State(box=box, time=float(g.attrs["time"]), step=int(g.attrs["step"]), **arrays)
-            meta = read_dict_attrs(f["target"])
-            series = {k: list(f["projectile"][k][()]) for k in SERIES}
-            ledger = {k: list(f["ledger"][k][()]) for k in LEDGER}
-            result = read_dict_attrs(f["result"])
-            F, T, D, work = g["F"][()], g["T"][()], g["D"][()], g["work"][()]
-            held = g["held"][()]
-            x_ref, x_large = g["x_ref"][()], g["x_large_build"][()]
-            half_skin = g["half_skin"][()] if "half_skin" in g else None
-            attrs = dict(g.attrs)
-            n_frames = len(f["frames"]) if "frames" in f else 0
+        rec = read_run(path)
+        ck = rec.checkpoint
+        cfg = ImpactConfig.from_dict(json.loads(rec.config_json))
+        mat = rec.material
         run = cls.__new__(cls)
         run.config, run.material, run.out, run.overwrite = cfg, mat, path, True
-        run.target_meta, run.R = meta, mat.radius
-        run.z_surface = float(result.pop("z_surface"))
-        run.frame_times = list(result.pop("frame_times"))
-        for k in ("E_projectile0", "R", "projectile_radius", "projectile_mass", "v0"):
-            result.pop(k, None)
-        run.result = result
-        run.series, run.ledger = series, ledger
-        run.frames_pending, run.frames_written = [], n_frames
-        run.z_bottom = float(np.min(x_ref[state.types == 1, 2]))
-        run.e_projectile0 = float(attrs["e_projectile0"])
-        run.next_frame_t = float(attrs["next_frame_t"])
-        sim = Simulation.restore(state, mat, dt=float(_read_dt(path)), v_max=max(30.0, 2.0 * cfg.v),
+        run.target_meta, run.R = rec.target_meta, mat.radius
+        run.z_surface = rec.z_surface
+        run.frame_times = list(rec.frame_times)
+        run.result = rec.result
+        run.series, run.ledger = rec.series, rec.ledger
+        run.frames_pending, run.frames_written = [], rec.n_frames
+        run.z_bottom = ck.z_bottom
+        run.e_projectile0 = ck.e_projectile0
+        run.next_frame_t = ck.next_frame_t
+        sim = Simulation.restore(ck.state, mat, dt=rec.dt, v_max=max(30.0, 2.0 * cfg.v),
                                  skin=cfg.skin_R * mat.radius, quiet_skin=cfg.quiet_skin_R * mat.radius,
                                  skin_large=cfg.skin_large_R * mat.radius, gravity=cfg.gravity,
-                                 x_ref=x_ref, x_large_build=x_large, half_skin=half_skin,
-                                 F=F, T=T, D=D, work=work,
-                                 builds=int(attrs["builds"]), large_builds=int(attrs["large_builds"]),
-                                 d_small_at_large_build=float(attrs["d_small_at_large_build"]),
-                                 held=held if held.any() else None)
-        sim.e0 = None if math.isnan(attrs["e0"]) else float(attrs["e0"])
+                                 x_ref=ck.x_ref, x_large_build=ck.x_large_build, half_skin=ck.half_skin,
+                                 F=ck.F, T=ck.T, D=ck.D, work=ck.work,
+                                 builds=ck.builds, large_builds=ck.large_builds,
+                                 d_small_at_large_build=ck.d_small_at_large_build,
+                                 held=ck.held if ck.held.any() else None)
+        sim.e0 = ck.e0
         run.sim = sim
         return run
 
 
-def _read_dt(path: Path) -> float:
-    with h5py.File(path, "r") as f:
-        return float(f["config"].attrs["dt"])
+def setup_impact(target, config: ImpactConfig, out: str | Path, overwrite: bool = False) -> ImpactRun:
+    """Place the projectile on a target and check everything before computing.
 
-
-def setup_impact(target_path: str | Path, config: ImpactConfig, out: str | Path,
-                 overwrite: bool = False) -> ImpactRun:
-    """Load a target file, place the projectile, check everything before computing."""
+    target : a target file [path] or a built :class:`~granmech.target.Target`
+    config : the run configuration (not changed; a random offset is drawn into a copy)
+    out : the run file to write
+    """
     out = Path(out)
     if out.exists() and not overwrite:
-        raise FileExistsError(f"{out} exists; pass --overwrite to replace it (or --resume to continue it)")
+        raise FileExistsError(f"run file {out} exists; overwrite it (overwrite=True, CLI --overwrite) "
+                              f"or continue it (ImpactRun.resume, CLI --resume)")
     if not out.parent.exists():
         raise FileNotFoundError(f"output directory '{out.parent}' does not exist")
-    state, tmat, params, checks = load_target(target_path)
+    if isinstance(target, (str, Path)):
+        state, tmat, params, checks = load_target(target)
+        source = str(target)
+    elif hasattr(target, "to_state") and hasattr(target, "material"):
+        state, tmat, params, checks = target.to_state(), target.material, target.params, target.checks
+        source = str(getattr(target, "path", None) or "(built in memory)")
+    else:
+        raise TypeError(f"target must be a target file or a Target, got {type(target).__name__}")
     mat = config.material_for(tmat)
-    offset = config.offset_R
     if config.random_offset_R > 0:
-        offset = draw_offset(config.random_offset_R, config.seed)
-        config.offset_R = offset
-    full = add_projectile(state, mat, config.v, offset_R=offset, gap_R=config.gap_R,
+        config = dataclasses.replace(config, offset_R=draw_offset(config.random_offset_R, config.seed))
+    full = add_projectile(state, mat, config.v, offset_R=config.offset_R, gap_R=config.gap_R,
                           radius_R=config.projectile_radius_R)
-    meta = {"source": str(target_path), "params": params,
+    meta = {"source": source, "params": params,
             "checks": {k: v for k, v in checks.items() if np.isscalar(v) or v is None}}
     return ImpactRun(full, mat, config, out, target_meta=meta, overwrite=overwrite)
 

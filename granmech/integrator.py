@@ -815,6 +815,11 @@ class Simulation:
         """Mask of the bodies held fixed."""
         return self.inv_m == 0.0
 
+    @property
+    def d_small_at_large_build(self) -> float:
+        """The largest small-body displacement since the last large-body list build [m]."""
+        return self._d_small_at_large_build
+
     @classmethod
     def restore(cls, state: State, material: Material, dt: float, x_ref: np.ndarray,
                 x_large_build: np.ndarray, F: np.ndarray, T: np.ndarray, D: np.ndarray,

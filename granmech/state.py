@@ -61,6 +61,17 @@ class Box:
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
+    @classmethod
+    def enclosing(cls, x: np.ndarray, radius: np.ndarray | float, margin: float) -> "Box":
+        """The box that holds spheres at x [m] of radius [m] with ``margin`` [m] of empty
+        space on every side (periodic x, y: no sphere meets another's image)."""
+        x = np.asarray(x, dtype=np.float64).reshape(-1, 3)
+        r = np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(x),))
+        if not (np.isfinite(margin) and margin >= 0):
+            raise ParameterError(f"margin must be a length >= 0 in m, got {margin!r}")
+        lo, hi = (x - r[:, None]).min(axis=0) - margin, (x + r[:, None]).max(axis=0) + margin
+        return cls(lx=float(hi[0] - lo[0]), ly=float(hi[1] - lo[1]), zlo=float(lo[2]), zhi=float(hi[2]))
+
 
 @dataclass
 class State:
@@ -117,6 +128,41 @@ class State:
         return cls(x=x.copy(), v=np.zeros((n, 3)), omega=np.zeros((n, 3)), radius=r, mass=m,
                    inertia=0.4 * m * r * r, ids=np.arange(1, n + 1),
                    types=np.full(n, GRAIN, np.int32) if types is None else types, box=box)
+
+    @classmethod
+    def from_spheres(cls, x: np.ndarray, radius: np.ndarray | float, material: Material, box: Box, *,
+                     v: np.ndarray | None = None, omega: np.ndarray | None = None,
+                     types: np.ndarray | int = GRAIN, ids: np.ndarray | None = None) -> "State":
+        """Any set of solid spheres of the material's density: centres x (N, 3) [m],
+        radius (N,) or one value [m], velocities v [m/s] and angular velocities omega
+        [rad/s] (default at rest), types (1 = grain), ids (default 1..N).  x and y are
+        wrapped into the periodic box.  Overlaps are allowed (they are contacts)."""
+        x = np.array(x, dtype=np.float64, ndmin=2)
+        if x.ndim != 2 or x.shape[1] != 3:
+            raise ParameterError(f"x must be an (N, 3) array of positions in m, got shape {x.shape}")
+        n = len(x)
+        if not np.all(np.isfinite(x)):
+            raise ParameterError("every position must be finite (m)")
+        r = np.broadcast_to(np.asarray(radius, dtype=np.float64), (n,)).copy()
+
+        def vec(a, what, unit):
+            if a is None:
+                return np.zeros((n, 3))
+            a = np.array(a, dtype=np.float64, ndmin=2)
+            a = np.broadcast_to(a, (n, 3)).copy() if a.shape in ((1, 3), (n, 3)) else None
+            if a is None or not np.all(np.isfinite(a)):
+                raise ParameterError(f"{what} must be finite, shape (N, 3) or (3,), in {unit}")
+            return a
+
+        ids = np.arange(1, n + 1) if ids is None else np.asarray(ids, dtype=np.int64)
+        if len(ids) != n or len(np.unique(ids)) != n:
+            raise ParameterError(f"ids must be {n} distinct integers (no unit)")
+        m = material.density * 4.0 / 3.0 * np.pi * r**3
+        st = cls(x=x, v=vec(v, "v", "m/s"), omega=vec(omega, "omega", "rad/s"), radius=r, mass=m,
+                 inertia=0.4 * m * r * r, ids=ids, types=np.broadcast_to(np.asarray(types, np.int32), (n,)).copy(),
+                 box=box)
+        st.wrap()
+        return st
 
     def copy(self) -> "State":
         return dataclasses.replace(self, **{f: getattr(self, f).copy() for f in ARRAY_FIELDS})

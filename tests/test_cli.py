@@ -142,7 +142,7 @@ def target(tdir):
 
 def test_target_and_info(target):
     d = out_json(invoke("info", target, "--json"))
-    n_expected = round(PHI * SIDE**3 / (4.0 / 3.0 * math.pi))   # N = phi L^3 / V_grain (docs/model.md §3)
+    n_expected = round(PHI * SIDE**3 / (4.0 / 3.0 * math.pi))   # N = phi L^2 Lz / V_grain, Lz = L here (docs/model.md §3)
     assert d["n_grains"] == n_expected
     phi_achieved = n_expected * 4.0 / 3.0 * math.pi / SIDE**3
     assert d["filling_factor"] == pytest.approx(phi_achieved, rel=1e-9)

@@ -41,7 +41,7 @@ def reference_pair(xi, xj, vi, vj, wi, wj, ri, rj, mat=MAT, lever="contact"):
     """docs/model.md §2.1-2.4 written out with vectors.  Returns (F_i, tau_i, tau_j).
 
     ``lever``: the lever arms of the sliding velocity v_c = (v_i - v_j) - (l_i w_i + l_j w_j) x n.
-    docs/model.md §2.2 writes l = R_i, R_j ("radius"); the engine uses the distances a_i, a_j of the
+    the common form (LAMMPS granular styles) has l = R_i, R_j ("radius"); the engine (docs/model.md §2.2) uses the distances a_i, a_j of the
     contact point x_c from the centres ("contact", docs/physics.md), i.e. the relative velocity
     of the material points at x_c, where the force acts; they differ by ~delta/2."""
     xi, xj, vi, vj, wi, wj = (np.asarray(a, float) for a in (xi, xj, vi, vj, wi, wj))
@@ -237,7 +237,7 @@ def test_pair_law_matches_spec_equations(unequal):
 
 @pytest.mark.parametrize("unequal", [False, True])
 def test_contact_lever_arms_differ_from_spec_radius_lever_arms_by_order_delta(unequal):
-    """The engine's v_c uses a_i, a_j instead of docs/model.md §2.2's R_i, R_j.  The regularised law
+    """The engine's v_c uses a_i, a_j instead of the common form's R_i, R_j (docs/model.md §2.2).  The regularised law
     v -> min(T, eta |v|) v/|v| is eta-Lipschitz (eta times a projection onto a ball), so the two
     forces differ by at most eta_s |((R_i - a_i) w_i + (R_j - a_j) w_j) x n|, with
     R_i - a_i ~ delta/2: an O(delta/R) change of the law."""
@@ -402,7 +402,7 @@ def test_angular_momentum_with_radius_lever_arms_would_fail():
 @pytest.mark.parametrize("lever", ["contact", "radius"])
 def test_sliding_power_nonnegative_when_surfaces_nearly_comove(lever):
     """Both grains spin the same way about y (w = 1e5 rad/s) and translate so that the surface
-    velocity computed with lever arms l (the contact-point a_i = d/2, or docs/model.md §2.2's R) cancels
+    velocity computed with lever arms l (the contact-point a_i = d/2, or the common form's R) cancels
     up to 1e-7 m/s.  With lever arms R the residual velocity at x_c is in fact
     (delta/2)(w_i + w_j) x n = 4.8e-5 m/s the other way, and a force against the R-based v_t
     did positive work (P = -4e-18 W; found by this test, the engine now uses a_i, a_j).  The

@@ -270,14 +270,44 @@ def test_kill_and_resume_in_process_bit_identical(main_run, target_file, n_grain
     for k in resumed.ledger:
         assert np.array_equal(np.asarray(resumed.ledger[k]), np.asarray(ref_run.ledger[k])), k
     for k, val in ref_res.items():
-        if k != "wall_s":
+        if k not in TIMING:
             assert res[k] == val, k
-    # the files hold the same frames
-    assert gio.n_frames(out) == gio.n_frames(ref_out)
-    for i in range(gio.n_frames(out)):
-        fa, fb = gio.read_frame(out, i), gio.read_frame(ref_out, i)
-        for name in ("x", "v", "omega", "ids", "image"):
-            assert np.array_equal(getattr(fa, name), getattr(fb, name)), (i, name)
+    # the files are the same in every dataset and attribute but the times of day and the timings
+    assert_run_files_equal(out, ref_out)
+
+
+#: /result entries that measure the computer, not the run
+TIMING = ("wall_s", "cpu_s")
+
+
+def _same_value(a, b) -> bool:
+    a, b = np.asarray(a), np.asarray(b)
+    if a.dtype.kind == "f" and b.dtype.kind == "f":
+        return a.shape == b.shape and np.array_equal(a, b, equal_nan=True)
+    return a.shape == b.shape and np.array_equal(a, b)
+
+
+def assert_run_files_equal(a: Path, b: Path):
+    """Every group, dataset and attribute of two run files equal (bit for bit), except
+    the root's ``created`` and the timings in /result."""
+    def contents(path):
+        items = {}
+        with h5py.File(path, "r") as f:
+            def visit(name, obj):
+                key = "/" + name
+                if isinstance(obj, h5py.Dataset):
+                    items[key] = obj[()]
+                for k, v in obj.attrs.items():
+                    if (key, k) in (("/", "created"),) or (key == "/result" and k in TIMING):
+                        continue
+                    items[f"{key}@{k}"] = v
+            visit("", f)
+            f.visititems(visit)
+        return items
+    ca, cb = contents(a), contents(b)
+    assert sorted(ca) == sorted(cb), set(ca) ^ set(cb)
+    differ = [k for k in ca if not _same_value(ca[k], cb[k])]
+    assert not differ, differ
 
 
 def _granmech_cli() -> tuple[list[str], dict]:
@@ -576,7 +606,17 @@ def test_failure_while_writing_keeps_previous_file(target_file, tmp_path, monkey
     """A failure inside the write itself (half of the file written) leaves the previous one."""
     out = tmp_path / "run.h5"
     run = setup_impact(target_file, _small_config(), out)
-    _fail_on_call(monkeypatch, ImpactRun, "_write_checkpoint", 2, OSError("disk full (injected)"))
+    from granmech.io import runs
+
+    orig, calls = runs._write_checkpoint, {"n": 0}
+
+    def failing(g, ck):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise OSError("disk full (injected)")
+        return orig(g, ck)
+
+    monkeypatch.setattr(runs, "_write_checkpoint", failing)
     with pytest.raises(OSError, match="injected"):
         run.run()
     assert tmp_files(tmp_path) == []

@@ -824,7 +824,7 @@ def test_check_timestep_report_values():
     assert rep["eta_dt_over_meff_sliding"] == approx(MAT.eta_slide * dt / (m / 7), rel=1e-12)
     assert rep["eta_dt_over_meff_rolling"] == approx(MAT.eta_roll * dt / (I / 2), rel=1e-12)
     assert rep["eta_dt_over_meff_twisting"] == approx(MAT.eta_twist * dt / (I / 2), rel=1e-12)
-    # the default step: min(t_c(30 m/s)/20, T_equ/50), the "~0.05-0.1 ns" scale of docs/model.md §2.6
+    # the default step: min(t_c(30 m/s)/20, T_equ/50), about 0.1 ns (docs/model.md §2.6)
     assert DT0 == approx(min(tc / 20, teq / 50), rel=1e-12)
     assert 0.05e-9 <= DT0 <= 0.15e-9
 

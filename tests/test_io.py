@@ -138,7 +138,7 @@ def test_dict_attrs_round_trip_exact(tmp_path):
         io.write_dict_attrs(f.create_group("g"), NESTED)
     with h5py.File(path, "r") as f:
         back = io.read_dict_attrs(f["g"])
-        assert f["g"].attrs["none"] == io.NULL_MARKER         # the JSON null marker
+        assert f["g"].attrs["none"] == io.values.NULL_MARKER         # the JSON null marker
         assert isinstance(f["g/sub"], h5py.Group)             # nested dict -> subgroup
         assert isinstance(f["g/arr_f8"], h5py.Dataset)        # arrays -> datasets
         assert isinstance(f["g/list_f"], h5py.Dataset)
@@ -199,10 +199,10 @@ def test_stale_temporaries_of_dead_writers_removed(tmp_path):
                           capture_output=True, text=True, check=True)
     dead_pid = int(dead.stdout)
     path = tmp_path / "run.h5"
-    stale = tmp_path / f".run.h5.tmp-{io._HOST}-{dead_pid}-abcd1234"
-    live = tmp_path / f".run.h5.tmp-{io._HOST}-{os.getppid()}-abcd1234"
+    stale = tmp_path / f".run.h5.tmp-{io.atomic._HOST}-{dead_pid}-abcd1234"
+    live = tmp_path / f".run.h5.tmp-{io.atomic._HOST}-{os.getppid()}-abcd1234"
     other = tmp_path / f".run.h5.tmp-otherhost-{dead_pid}-abcd1234"
-    unrelated = tmp_path / f".other.h5.tmp-{io._HOST}-{dead_pid}-abcd1234"
+    unrelated = tmp_path / f".other.h5.tmp-{io.atomic._HOST}-{dead_pid}-abcd1234"
     for p in (stale, live, other, unrelated):
         p.write_text("partial")
     with io.atomic_output(path) as tmp:

@@ -18,7 +18,7 @@ from granmech.material import Material, ParameterError
 
 
 # ------------------------------------------------------------------ defaults
-def test_defaults_are_the_spec_table(mat):
+def test_defaults_are_the_model_table(mat):
     """docs/model.md §1 table."""
     assert mat.radius == 0.76e-6
     assert mat.density == 2000.0

@@ -1,8 +1,8 @@
-"""Sweeps on Dask (granmech.study) and the paper's multi-run figures (granmech.paper).
+"""Sweeps (granmech.study: Dask and serial executors) and the paper's multi-run figures (granmech.paper).
 
-Tiny targets (side 12-14 R) and t_max = 2e-7 s (about 1700 steps): every run
-takes about a second, so the tests exercise the machinery -- keys, skipping,
-resuming, a killed worker, the table, the figures -- not the physics.
+Tiny targets (side 12-14 R) and t_max = 2e-7 s (about 1700 steps), so the
+tests exercise the machinery -- keys, skipping, resuming, a killed worker, the
+serial executor, failures, the table, the figures -- not the physics.
 """
 
 from __future__ import annotations
@@ -212,6 +212,8 @@ def test_tiny_sweep_end_to_end_and_figures(tmp_path):
     rep_md = write_report(pq, out, figs, {"sweep_wall_s": 1.0, "figures_wall_s": 1.0, "wall_s": 2.0})
     text = rep_md.read_text()
     assert "figures/fig10_ejecta.png" in text and "Fitted constants" in text
+    # what the study cost: the runs' stored times, every point ran in this sweep
+    assert f"| **total** | {len(pts)} | {len(pts)} | 0 | — | {pq['run_wall_s'].sum():.1f} s |" in text
 
 
 def test_resume_runs_only_the_missing_points(tmp_path, cluster):
@@ -316,3 +318,95 @@ def test_cli_sweep(tmp_path, cluster):
     assert r.exit_code == 0, r.output
     assert "2 rows (2 ran)" in r.output
     assert len(pd.read_parquet(out / "results.parquet")) == 2
+    r = CliRunner().invoke(app, ["sweep", str(good), "-o", str(tmp_path / "exe_out"), "--executor", "threads"])
+    assert r.exit_code == 2 and "unknown executor 'threads'" in r.output
+    assert not (tmp_path / "exe_out").exists()
+    r = CliRunner().invoke(app, ["sweep", str(good), "-o", str(tmp_path / "serial_out"), "--executor", "serial",
+                                 "--threads", "1", "-q"])
+    assert r.exit_code == 0, r.output
+    assert "2 rows (2 ran)" in r.output
+    serial = pd.read_parquet(tmp_path / "serial_out" / "results.parquet")
+    assert list(serial["key"]) == list(pd.read_parquet(out / "results.parquet")["key"])
+
+
+# ---------------------------------------------------------------- the serial executor
+def runtime_columns(df) -> list[str]:
+    """Columns that differ between two computations of the same point (times, host, threads)."""
+    return [c for c in df.columns if c.endswith(("_wall_s", "_cpu_s")) or c in ("threads", "host")]
+
+
+def test_serial_sweep_gives_the_dask_rows(tmp_path, cluster):
+    """The serial executor: the same files and the same rows as Dask."""
+    import numba
+
+    s = spec({"phi": [0.25], "v": [2, 4]})
+    pts = s.points()
+    by_dask = run_sweep(s, tmp_path / "dask", scheduler=cluster, progress=False)
+    before = numba.get_num_threads()
+    serial = run_sweep(s, tmp_path / "serial", executor="serial", threads_per_worker=1, progress=False)
+    assert (serial["threads"] == 1).all() and numba.get_num_threads() == before   # restored
+    assert list(serial["key"]) == [p.key for p in pts] and set(serial["status"]) == {"ran"}
+    assert runtime_columns(serial) == runtime_columns(by_dask)
+    pd.testing.assert_frame_equal(serial.drop(columns=runtime_columns(serial)),
+                                  by_dask.drop(columns=runtime_columns(by_dask)))
+    for p in pts:
+        assert attempts(tmp_path / "serial", p.key) == ["start", "done"]
+        assert sorted(f.name for f in run_dir(tmp_path / "serial", p).iterdir()) == \
+            sorted(f.name for f in run_dir(tmp_path / "dask", p).iterdir())
+    assert pd.read_parquet(tmp_path / "serial" / "results.parquet").shape == serial.shape
+    again = run_sweep(s, tmp_path / "serial", executor="serial", progress=False)
+    assert set(again["status"]) == {"cached"}
+
+
+def test_serial_sweep_imports_no_dask(tmp_path):
+    """A serial sweep (here with a stub task) runs in a process that never imports Dask."""
+    import subprocess
+
+    code = ("import sys\n"
+            "from granmech.study import SweepSpec, run_sweep\n"
+            "s = SweepSpec.from_dict({'fixed': {'side_R': 12}, 'grid': {'phi': [0.25], 'v': [2, 4]}})\n"
+            "df = run_sweep(s, sys.argv[1], executor='serial', progress=False,\n"
+            "               task=lambda p, out, **kw: {'key': p.key, 'status': 'ran'})\n"
+            "assert list(df['status']) == ['ran', 'ran'], df\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))\n")
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")])}
+    r = subprocess.run([sys.executable, "-c", code, str(tmp_path / "out")], capture_output=True, text=True,
+                       env=env, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]"
+    assert (tmp_path / "out" / "results.parquet").exists()
+
+
+def test_serial_failed_point_is_recorded_and_the_others_finish(tmp_path):
+    s = spec({"phi": [0.25], "v": [2, 4]})
+    pts = s.points()
+    bad = pts[0]
+
+    def task(point, out_dir, **kw):
+        if point.key == bad.key:
+            raise RuntimeError("no luck")
+        return run_point(point, out_dir, **kw)
+
+    out = tmp_path / "sweep"
+    df = run_sweep(s, out, executor="serial", threads_per_worker=1, progress=False, task=task)
+    status = dict(zip(df["key"], df["status"]))
+    assert status == {bad.key: "failed", pts[1].key: "ran"}
+    row = df[df["key"] == bad.key].iloc[0]
+    assert row["error"] == "RuntimeError: no luck" and "no luck" in row["traceback"]
+    assert (out / "runs" / pts[1].key / "analysis.json").exists()
+    assert len(pd.read_csv(out / "results.csv")) == 2
+    again = run_sweep(s, out, executor="serial", threads_per_worker=1, progress=False)   # runs the failed one
+    assert dict(zip(again["key"], again["status"])) == {bad.key: "ran", pts[1].key: "cached"}
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"executor": "threads"}, "unknown executor 'threads'"),
+    ({"executor": "serial", "scheduler": "tcp://127.0.0.1:1"}, "needs executor 'dask'"),
+    ({"executor": "serial", "workers": 2}, "one point at a time"),
+])
+def test_bad_executor_refused_before_anything(tmp_path, kw, match):
+    out = tmp_path / "out"
+    with pytest.raises(ParameterError, match=match):
+        run_sweep(spec({"phi": [0.25], "v": [2]}), out, progress=False, **kw)
+    assert not out.exists()

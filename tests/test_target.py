@@ -1,4 +1,4 @@
-"""Tests of the porous-target builder (docs/model.md §3, granmech/target.py)."""
+"""Tests of the porous-target builder (docs/model.md §3, granmech/target/)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 import granmech.target as T
+from granmech.target import build as B, geometry as G, queues as Q
 from granmech.material import SILICA, ParameterError
 from granmech.state import Box, State
 from granmech.target import build_target, describe, sphere_fraction_inside, target_checks
@@ -36,6 +37,32 @@ def small():
     return build_target(SILICA, 0.347, side_R=16, seed=7)
 
 
+# ----------------------------------------------------------------- package
+def test_public_names():
+    """The names the rest of the package imports from granmech.target."""
+    for name in ("build_target", "describe", "n_grains_for", "settle_check", "target_checks",
+                 "sphere_fraction_inside", "PHI_MAX", "surface_mode", "validate_params", "Target",
+                 "MIN_SIDE_R", "SURFACE_CORRECTIONS", "DEFAULT_SURFACE_CORRECTION"):
+        assert hasattr(T, name), name
+    assert set(T.__all__) <= set(dir(T))
+    assert T.PHI_MAX == B.PHI_MAX and T.surface_mode(True) == T.DEFAULT_SURFACE_CORRECTION
+
+
+def test_module_layering():
+    """Modules of granmech.target import only those below them, and no private name."""
+    import ast
+    from pathlib import Path
+
+    order = ["geometry", "queues", "growth", "checks", "build", "settle"]
+    root = Path(T.__file__).parent
+    assert sorted(p.stem for p in root.glob("*.py")) == sorted(order + ["__init__"])
+    for rank, mod in enumerate(order):
+        for node in ast.walk(ast.parse((root / f"{mod}.py").read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 1:
+                assert order.index(node.module) < rank, (mod, node.module)
+                assert not any(a.name.startswith("_") for a in node.names), (mod, node.module)
+
+
 # ----------------------------------------------------------------- geometry
 def test_sphere_fraction_inside():
     r, lz = 5.0, 20.0
@@ -47,7 +74,7 @@ def test_sphere_fraction_inside():
     assert sphere_fraction_inside(1.0, r, lz) == pytest.approx(1 - math.pi * 16 * 11 / 3 / (4 / 3 * math.pi * 125))
     # compiled scalar version agrees
     for z in (0.3, 1.0, 4.2, 10.0, 17.5):
-        assert T._fraction_inside(z, r, lz) == pytest.approx(float(sphere_fraction_inside(z, r, lz)), abs=1e-14)
+        assert G.fraction_inside(z, r, lz) == pytest.approx(float(sphere_fraction_inside(z, r, lz)), abs=1e-14)
     # Monte Carlo
     rng = np.random.default_rng(0)
     u = rng.normal(size=(200000, 3))
@@ -70,21 +97,21 @@ def test_bucket_queue_against_reference():
         op = rng.random()
         if (op < 0.3 or not ref) and nxt < n:
             k = int(rng.integers(1, 30))
-            T._bq_insert(nxt, k, arr, bpos, bstart, meta)
+            Q.bq_insert(nxt, k, arr, bpos, bstart, meta)
             ref[nxt] = k
             nxt += 1
         elif op < 0.85 and ref:
             x = int(rng.choice(list(ref)))
             if ref[x] < nb - 1:
-                T._bq_increment(x, ref[x], arr, bpos, bstart, meta)
+                Q.bq_increment(x, ref[x], arr, bpos, bstart, meta)
                 ref[x] += 1
         elif ref:
-            c = T._bq_min(bstart, meta)
+            c = Q.bq_min(bstart, meta)
             assert c == min(ref.values())
             members = arr[bstart[c]:bstart[c + 1]]
             assert set(members.tolist()) == {g for g, v in ref.items() if v == c}
             x = int(members[rng.integers(len(members))])
-            T._bq_remove_min(x, c, arr, bpos, bstart)
+            Q.bq_remove_min(x, c, arr, bpos, bstart)
             del ref[x]
         # invariants: every member sits in the bucket of its key, positions consistent
         top = meta[0]
@@ -94,7 +121,7 @@ def test_bucket_queue_against_reference():
                 assert bpos[g] == idx and ref[g] == b
         assert bstart[top + 1] - bstart[1] == len(ref)
     if not ref:
-        assert T._bq_min(bstart, meta) == -1
+        assert Q.bq_min(bstart, meta) == -1
 
 
 def test_heap_against_reference():
@@ -108,16 +135,16 @@ def test_heap_against_reference():
         heap[size] = i
         hpos[i] = size
         size += 1
-        T._hp_sift_up(size - 1, heap, hpos, key)
+        Q.hp_sift_up(size - 1, heap, hpos, key)
         live.add(i)
         if rng.random() < 0.5:
             j = int(rng.choice(list(live)))
             key[j] += rng.random() * 3
-            T._hp_sift_down(hpos[j], heap, hpos, key, size)
+            Q.hp_sift_down(hpos[j], heap, hpos, key, size)
         if rng.random() < 0.2:
             top = int(heap[0])
             assert top == min(live, key=lambda g: (key[g], g))
-            size = T._hp_pop(heap, hpos, key, size)
+            size = Q.hp_pop(heap, hpos, key, size)
             live.remove(top)
         for g in live:
             assert heap[hpos[g]] == g
@@ -210,7 +237,7 @@ def test_determinism_and_progress(small, monkeypatch):
     other = build_target(SILICA, 0.347, side_R=16, seed=8)
     assert not np.array_equal(other.positions[:50], small.positions[:50])
     # running in chunks (progress reports) does not change the result
-    monkeypatch.setattr(T, "PROGRESS_CHUNK", 97)
+    monkeypatch.setattr(B, "PROGRESS_CHUNK", 97)
     seen = []
     chunked = build_target(SILICA, 0.347, side_R=16, seed=7, progress=lambda n, tot: seen.append((n, tot)))
     assert np.array_equal(chunked.positions, small.positions)
@@ -299,14 +326,14 @@ def test_stall_raises():
 
 
 def test_violation_raises(monkeypatch):
-    real = T.target_checks
+    real = B.target_checks
 
     def bad(*a, **k):
         c = real(*a, **k)
         c["max_overlap"] = 2 * DELTA
         return c
 
-    monkeypatch.setattr(T, "target_checks", bad)
+    monkeypatch.setattr(B, "target_checks", bad)
     with pytest.raises(RuntimeError, match="overlap"):
         build_target(SILICA, 0.2, side_R=12, seed=0)
 

@@ -9,38 +9,17 @@ keys for comparison.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
-from ..io import open_run, read_box, read_dict_attrs, read_frame, read_material
+from ..io import load_run
 from ..state import PROJECTILE
 from ._geometry import Frame
 from .summary import analyze_arrays
 
 #: keys taken from the run's own result
 RUN_STOP_KEYS = ("stopped", "t_stop", "stop_criterion", "penetration_depth_R", "penetration_depth_tip_R")
-
-
-def load_run(path: str | Path) -> dict:
-    """The arrays and metadata of an impact run file (SI)."""
-    path = Path(path)
-    with open_run(path, kind="impact") as f:
-        for grp in ("projectile", "ledger", "result", "config", "frames"):
-            if grp not in f:
-                raise ValueError(f"'{path}' is an impact run without /{grp}: the file is incomplete")
-        projectile = {k: f["projectile"][k][()] for k in f["projectile"]}
-        ledger = {k: f["ledger"][k][()] for k in f["ledger"]}
-        result = read_dict_attrs(f["result"])
-        config = json.loads(f["config"].attrs["json"])
-        material = read_material(f)
-        box = read_box(f)
-        complete = bool(f.attrs.get("complete", False))
-    first = read_frame(path, "first")
-    last = read_frame(path, "last")
-    return {"projectile": projectile, "ledger": ledger, "result": result, "config": config,
-            "material": material, "box": box, "first": first, "last": last, "complete": complete}
 
 
 def _free_target_mass(run: dict, cfg: dict) -> float | None:
@@ -73,7 +52,7 @@ def analyze_run(path: str | Path, figures_dir: str | Path | None = None) -> dict
         if out[k] is None and k != "stopped":
             reasons[k] = "the projectile did not stop before t_max" if not res.get("stopped") else "not recorded"
     for k in ("t_stop_eth", "depth_eth_R", "t_stop_plateau", "depth_plateau_R", "t_end", "end_reason",
-              "bottom_warning", "wall_s", "steps"):
+              "bottom_warning", "wall_s", "cpu_s", "steps"):
         out[f"run_{k}"] = res.get(k)
     out["v0"] = v0
     out["run_complete"] = run["complete"]

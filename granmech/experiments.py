@@ -1,0 +1,158 @@
+"""The experiments as objects a script drives: set up, run (with or without
+checkpoints, with a progress bar or not), resume, analyse.
+
+An :class:`Impact` is one projectile shot into a target (docs/model.md §4); its
+run file (docs/file-format.md) holds everything, so a run killed at any time
+continues bit for bit with :meth:`Impact.resume`.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+from .analysis.result import Analysis
+from .config import ImpactConfig
+from .impact import ImpactRun, setup_impact, summary_lines
+from .material import Material, ParameterError
+from .state import State
+
+
+class ProgressBar:
+    """A tqdm bar over simulated time [µs] with steps/s, projectile speed and depth;
+    call it with the run after each chunk, close it at the end."""
+
+    def __init__(self, t_max: float, desc: str = "impact"):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=round(t_max * 1e6, 3), unit="us", desc=desc, file=sys.stderr,
+                        dynamic_ncols=True, bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} us "
+                                                       "[{elapsed}<{remaining}] {postfix}")
+        self._t, self._step = time.perf_counter(), None
+
+    def __call__(self, run: ImpactRun) -> None:
+        now = time.perf_counter()
+        if now - self._t < 0.5:
+            return
+        s = run.state
+        rate = 0.0 if self._step is None else (s.step - self._step) / max(now - self._t, 1e-9)
+        self._t, self._step = now, s.step
+        v = math.sqrt(run.series["vx"][-1] ** 2 + run.series["vy"][-1] ** 2 + run.series["vz"][-1] ** 2)
+        d, _ = run.depth_R(run.series["z"][-1])
+        self.bar.n = round(s.time * 1e6, 3)
+        self.bar.set_postfix_str(f"{rate:.0f} steps/s v={v:.3g} m/s depth={d:.2f} R"
+                                 + (" stopped" if run.result["stopped"] else ""), refresh=True)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def impact_config(config: ImpactConfig | str | Path | dict | None = None, **options: Any) -> ImpactConfig:
+    """An :class:`~granmech.config.ImpactConfig` from a config, a TOML file or a dict,
+    with ``options`` (its field names, SI / _R units) overriding; validated."""
+    options = {k: v for k, v in options.items() if v is not None}
+    if config is None:
+        return ImpactConfig.from_dict(options)
+    if isinstance(config, ImpactConfig):
+        return ImpactConfig.from_dict({**config.to_dict(), **options})
+    if isinstance(config, (str, Path)):
+        return ImpactConfig.from_toml(config, options)
+    if isinstance(config, dict):
+        return ImpactConfig.from_dict({**config, **options})
+    raise TypeError(f"config must be an ImpactConfig, a TOML path or a dict, got {type(config).__name__}")
+
+
+class Impact:
+    """One impact: a projectile shot into a target, run to the stop and beyond.
+
+    target : a :class:`~granmech.target.Target` or a target file
+    v : impact speed [m/s] (or in ``config``)
+    out : the run file; None writes it into a new temporary directory (see :attr:`out`)
+    config : an ImpactConfig, a TOML file or a dict; ``options`` override it
+        (any ImpactConfig field: ``t_max`` [s], ``offset_R`` [R], ``material={...}``, ...)
+    overwrite : replace an existing run file
+
+    >>> run = Impact(target, v=30.0, t_max=20e-6)      # doctest: +SKIP
+    >>> run.run(progress=True); a = run.analyze()      # doctest: +SKIP
+    """
+
+    def __init__(self, target, v: float | None = None, *, out: str | Path | None = None,
+                 config: ImpactConfig | str | Path | dict | None = None, overwrite: bool = False,
+                 **options: Any):
+        if v is None and config is None and "v" not in options:
+            raise ParameterError("give the impact speed v [m/s] (or a config that sets it)")
+        cfg = impact_config(config, v=v, **options)
+        if out is None:
+            out = Path(tempfile.mkdtemp(prefix="granmech-impact-")) / "run.h5"
+        self._run = setup_impact(target, cfg, out, overwrite=overwrite)
+
+    @classmethod
+    def resume(cls, path: str | Path) -> "Impact":
+        """The run in ``path`` continued from its last checkpoint (call :meth:`run`)."""
+        self = cls.__new__(cls)
+        self._run = ImpactRun.resume(path)
+        return self
+
+    def run(self, progress: bool | Callable[[ImpactRun], None] = False, checkpoints: bool = True) -> dict:
+        """Run to the end; returns the run's result (stop, depths, end, wall_s, cpu_s, steps).
+
+        progress : True for a progress bar on stderr, or a callable ``f(run)`` after each chunk
+        checkpoints : rewrite the run file at the configured cadence (False: only at the end)
+        """
+        bar = ProgressBar(self.config.t_max) if progress is True else None
+        try:
+            return self._run.run(progress=bar or (progress or None), checkpoints=checkpoints)
+        finally:
+            if bar is not None:
+                bar.close()
+
+    def analyze(self, figures: str | Path | None = None) -> Analysis:
+        """Every analysis of the run file (docs/analysis.md); ``figures``: a directory."""
+        if figures is not None:
+            Path(figures).mkdir(parents=True, exist_ok=True)
+        return Analysis.of_run(self.out, figures=figures)
+
+    def summary(self) -> str:
+        """Depth, stopping time, where the projectile's energy went, the ledger residual."""
+        return "\n".join(summary_lines(self._run))
+
+    @property
+    def out(self) -> Path:
+        """The run file."""
+        return self._run.out
+
+    @property
+    def config(self) -> ImpactConfig:
+        return self._run.config
+
+    @property
+    def material(self) -> Material:
+        return self._run.material
+
+    @property
+    def state(self) -> State:
+        """The bodies now (the projectile is the body of type 2)."""
+        return self._run.state
+
+    @property
+    def result(self) -> dict:
+        return self._run.result
+
+    @property
+    def experiment(self) -> ImpactRun:
+        """The underlying :class:`~granmech.impact.ImpactRun` (series, ledger, simulation)."""
+        return self._run
+
+    def __repr__(self) -> str:
+        return f"Impact(v={self.config.v} m/s, out='{self.out}', t={self.state.time:.3g} s)"
+
+
+def analyze(run_file: str | Path, figures: str | Path | None = None) -> Analysis:
+    """Every analysis of an impact run file as an :class:`Analysis`; ``figures``: a directory."""
+    if figures is not None:
+        Path(figures).mkdir(parents=True, exist_ok=True)
+    return Analysis.of_run(run_file, figures=figures)

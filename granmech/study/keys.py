@@ -1,0 +1,61 @@
+"""The canonical configuration of a target and of a run, and their keys.
+
+A key is the first :data:`KEY_LENGTH` hex digits of the SHA-256 of the
+canonical JSON of the full configuration (docs/study.md, "Keys, files,
+exactly once").
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Mapping
+from typing import Any
+
+from ..config import ImpactConfig
+from ..io import FORMAT_VERSION
+from ..material import Material
+
+#: Version of the key derivation (bump when the canonical configuration changes meaning).
+KEY_VERSION = 1
+#: Hex digits of the SHA-256 kept in a key (64 bits).
+KEY_LENGTH = 16
+
+
+def canonical_json(obj: Any) -> str:
+    """JSON with sorted keys and no spaces; floats as Python's shortest repr; NaN refused."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def short_hash(obj: Any) -> str:
+    """The first :data:`KEY_LENGTH` hex digits of the SHA-256 of :func:`canonical_json` of ``obj``."""
+    return hashlib.sha256(canonical_json(obj).encode("utf-8")).hexdigest()[:KEY_LENGTH]
+
+
+def target_material(target: Mapping[str, Any]) -> Material:
+    """The material a target is built with: the defaults with the target's ``gamma`` [J/m^2]."""
+    return Material(gamma=float(target["gamma"]))
+
+
+def target_config(target: Mapping[str, Any]) -> dict:
+    """The canonical description of a target: key version, format version, material, parameters."""
+    return {"key_version": KEY_VERSION, "format_version": FORMAT_VERSION, "kind": "target",
+            "material": target_material(target).to_dict(), "target": dict(target)}
+
+
+def run_config(target: Mapping[str, Any], impact: Mapping[str, Any]) -> dict:
+    """The canonical description of a run: target + the full ImpactConfig + the run's material."""
+    cfg = ImpactConfig.from_dict(dict(impact))
+    mat = cfg.material_for(target_material(target))
+    return {"key_version": KEY_VERSION, "format_version": FORMAT_VERSION, "kind": "impact",
+            "material": mat.to_dict(), "target": dict(target), "impact": cfg.to_dict()}
+
+
+def target_key(target: Mapping[str, Any]) -> str:
+    """Short hash of :func:`target_config` (16 hex digits)."""
+    return short_hash(target_config(target))
+
+
+def run_key(target: Mapping[str, Any], impact: Mapping[str, Any]) -> str:
+    """Short hash of :func:`run_config` (16 hex digits)."""
+    return short_hash(run_config(target, impact))

@@ -1,0 +1,139 @@
+"""The task of one point: skip, resume, or build the target, run and analyse.
+
+What each ``status`` means and how the lock makes a point run exactly once is
+in docs/study.md, "Keys, files, exactly once".
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import time
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+
+from .. import __version__
+from ..config import ImpactConfig
+from .keys import target_config, target_material
+from .spec import Point
+from .store import ensure_config, file_lock, load_record, log_attempt, now_utc, run_dir, target_path, write_json
+from .table import record_row
+
+#: The attempts.log event of each way a run starts.
+START_EVENTS = {"ran": "start", "resumed": "resume", "analysed": "analyse"}
+
+
+def ensure_target(point: Point, out_dir: str | os.PathLike) -> Path:
+    """The point's target file: reused when it exists, else built once (locked, atomic)."""
+    from ..io import save_target
+    from ..target import build_target
+
+    path = target_path(out_dir, point)
+    if path.exists():
+        return path
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with file_lock(path.parent / f".{point.target_key}.lock"):
+        if path.exists():
+            return path
+        t = point.target
+        mat = target_material(t)
+        tg = build_target(mat, t["phi"], side_R=t["side_R"], height_R=t["height_R"], seed=t["target_seed"],
+                          surface_correction=t["surface_correction"], max_tries=t["max_tries"],
+                          local_radius_R=t["local_radius_R"])
+        params = {**tg.params, "study_target_key": point.target_key}
+        save_target(path, tg.to_state(), mat, params, tg.checks, overwrite=False)
+        write_json(path.with_suffix(".json"), target_config(t))
+    return path
+
+
+def _run_file_state(path: Path) -> str:
+    """'complete', 'incomplete' or 'unreadable' for an existing run file."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            return "complete" if bool(f.attrs.get("complete", False)) else "incomplete"
+    except OSError:
+        return "unreadable"
+
+
+def _used_offset(path: Path) -> tuple:
+    """The impact offset (x, y) [R] the run used (drawn when ``random_offset_R`` > 0)."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        off = json.loads(f["config"].attrs["json"]).get("offset_R", [None, None])
+    return float(off[0]), float(off[1])
+
+
+def _open_run(point: Point, out_dir: Path, d: Path):
+    """(run or None, status) for ``d/run.h5``: resumed, only to analyse, or set up anew."""
+    from ..impact import ImpactRun, setup_impact
+
+    rp = d / "run.h5"
+    if rp.exists():
+        state = _run_file_state(rp)
+        if state == "complete":
+            return None, "analysed"
+        if state == "incomplete":
+            try:
+                return ImpactRun.resume(rp), "resumed"
+            except (ValueError, KeyError, OSError) as exc:
+                log_attempt(d, f"resume-failed ({type(exc).__name__}: {exc}); restarting")
+        else:
+            log_attempt(d, "unreadable run.h5; restarting")
+        rp.unlink()
+    tpath = ensure_target(point, out_dir)
+    return setup_impact(tpath, ImpactConfig.from_dict(point.impact), rp), "ran"
+
+
+def run_point(point: Point, out_dir: str | os.PathLike, *, threads: int | None = None,
+              run_figures: bool = False, progress: Callable | None = None) -> dict:
+    """The task of one point: skip, resume, or build + run + analyse; returns the table row.
+
+    ``threads``: numba threads for this task (``numba.set_num_threads``; None =
+    leave the process default). ``run_figures``: the run's analysis figures in
+    ``runs/<key>/figures``. ``progress``: passed to :meth:`ImpactRun.run`
+    (called with the run after every sample). The row's ``status`` is
+    ``cached``, ``ran``, ``resumed`` or ``analysed``.
+    """
+    out_dir = Path(out_dir)
+    d = run_dir(out_dir, point)
+    aj = d / "analysis.json"
+    if aj.exists():
+        return record_row(load_record(d), status="cached")
+    d.mkdir(parents=True, exist_ok=True)
+    with file_lock(d / ".lock"):
+        if aj.exists():  # another task finished it while we waited
+            return record_row(load_record(d), status="cached")
+        import numba
+
+        from ..analysis.runfile import analyze_run
+
+        config = ensure_config(d, point)
+        if threads:
+            numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+        t0, c0 = time.perf_counter(), time.process_time()
+        rp = d / "run.h5"
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            run, status = _open_run(point, out_dir, d)
+            log_attempt(d, START_EVENTS[status])
+            if run is not None:
+                run.run(progress=progress)
+            analysis = analyze_run(rp, figures_dir=(d / "figures") if run_figures else None)
+        ox, oy = _used_offset(rp)
+        rec = {
+            "key": point.key, "target_key": point.target_key, "status": status, "columns": point.columns(),
+            "config": config, "offset_used_x_R": ox, "offset_used_y_R": oy,
+            "task_wall_s": time.perf_counter() - t0, "task_cpu_s": time.process_time() - c0,
+            "threads": numba.get_num_threads(), "host": socket.gethostname(), "pid": os.getpid(),
+            "code_version": __version__, "finished": now_utc(),
+            "run_warnings": sorted({str(w.message) for w in caught}),
+            "analysis": analysis,
+        }
+        write_json(aj, rec, overwrite=False)
+        log_attempt(d, "done")
+    return record_row(rec)
