@@ -62,7 +62,10 @@ def main(argv=None) -> int:
         sims, kt = {}, {}
         for name in ("granmech_base", "granmech"):
             bench = importlib.import_module(name + ".bench")
-            integ = importlib.import_module(name + ".integrator")
+            try:                                           # the engine package, or the one module before it
+                integ = importlib.import_module(name + ".engine")
+            except ImportError:
+                integ = importlib.import_module(name + ".integrator")
             mat = importlib.import_module(name + ".material").Material()
             state, _ = bench.bench_state(mat, phi=0.267, n=a.n)
             sim = integ.Simulation(state, mat, ledger=not a.no_ledger)

@@ -43,16 +43,17 @@ if {events}:
 
     event.register("numba:compile", _Timer())
 from granmech.bench import bench_state
-from granmech.integrator import Simulation
+from granmech.engine import Simulation
 from granmech.material import Material
 state, _ = bench_state(Material(), phi=0.267, n={n})
 sim = Simulation(state, Material(), ledger={ledger})
 sim.run({steps})
 multi = {{}}
 if {events}:
-    import granmech.integrator as I, granmech.neighbors as N
+    import granmech.engine.energy as E, granmech.engine.forces as F, granmech.engine.kick as K
+    import granmech.engine.neighbors as N
     from numba.core.registry import CPUDispatcher
-    for mod in (I, N):
+    for mod in (E, F, K, N):
         for k, v in vars(mod).items():
             if isinstance(v, CPUDispatcher) and len(v.overloads) > 1:
                 multi[mod.__name__ + "." + k] = len(v.overloads)

@@ -37,7 +37,7 @@ def main(argv=None) -> int:
 
     import numba
     from granmech.bench import bench_state, kernel_times
-    from granmech.integrator import Simulation
+    from granmech.engine import Simulation
     from granmech.material import Material
 
     if a.threads:
@@ -75,7 +75,7 @@ def _list_parts(sim, steps: int) -> int:
     The pieces are Python-level calls, wrapped with a clock for this run only
     (a compiled function called from compiled code would not be seen; these
     are all called from Python)."""
-    import granmech.neighbors as gn
+    import granmech.engine.neighbors as gn
 
     spent: dict[str, float] = {}
 

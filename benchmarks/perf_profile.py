@@ -7,8 +7,8 @@
 perf cannot name numba's JIT code: its samples fall in anonymous memory.
 This script compiles the kernels afresh (a temporary numba cache, so that
 the code objects are in memory), writes ``/tmp/perf-<pid>.map`` with the
-address range of every compiled function of ``granmech.integrator`` and
-``granmech.neighbors``, and records the stepping loop of the ``granmech
+address range of every compiled function of ``granmech.engine``'s modules
+and records the stepping loop of the ``granmech
 bench`` workload with ``perf record -p``.  It prints the share of the
 samples per kernel (the shares are ratios within one run, so they stay
 comparable while the machine's speed drifts, where wall times do not).
@@ -52,14 +52,16 @@ def _functions() -> list[tuple[int, int, str]]:
     """(address, size, name) of every compiled function of the engine modules."""
     from numba.core.registry import CPUDispatcher
 
-    import granmech.integrator as gi
-    import granmech.neighbors as gn
+    import granmech.engine.energy as ge
+    import granmech.engine.forces as gf
+    import granmech.engine.kick as gk
+    import granmech.engine.neighbors as gn
 
     # a function ends where the next one of its library begins; the last one
     # of a library gets LAST_SIZE (MCJIT does not expose the section sizes)
     LAST_SIZE = 0x4000
     out: dict[int, tuple[int, str]] = {}
-    for mod in (gi, gn):
+    for mod in (ge, gf, gk, gn):
         for name in dir(mod):
             disp = getattr(mod, name)
             if not isinstance(disp, CPUDispatcher):
@@ -111,7 +113,7 @@ def main(argv=None) -> int:
             return 2
 
     from granmech.bench import bench_state
-    from granmech.integrator import Simulation
+    from granmech.engine import Simulation
     from granmech.material import Material
 
     mat = Material()

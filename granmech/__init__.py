@@ -51,7 +51,7 @@ __version__ = "0.1.0"
 _PUBLIC = {
     "Material": ("material", "Material"), "ParameterError": ("material", "ParameterError"),
     "Box": ("state", "Box"), "State": ("state", "State"),
-    "Simulation": ("integrator", "Simulation"), "SimulationError": ("integrator", "SimulationError"),
+    "Simulation": ("engine", "Simulation"), "SimulationError": ("engine", "SimulationError"),
     "default_timestep": ("timestep", "default_timestep"),
     "Target": ("target", "Target"), "build_target": ("target", "build_target"),
     "ImpactConfig": ("config", "ImpactConfig"),

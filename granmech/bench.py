@@ -19,7 +19,7 @@ import numba
 import numpy as np
 
 from .material import Material
-from .integrator import Simulation
+from .engine import Simulation
 
 
 def side_for_n(material: Material, n: int, phi: float) -> float:
@@ -49,7 +49,7 @@ def kernel_times(sim: Simulation, reps: int = 20, groups: int = 5) -> dict:
     The forces, the ledger and the lists are restored afterwards (the lists
     rebuilt from their reference positions, as on a resume), so the run goes on
     as if it had not been timed."""
-    from .integrator import _kick
+    from .engine.kick import kick
 
     s, nl, b = sim.state, sim.nlist, sim.state.box
     saved = [a.copy() for a in (sim.F, sim.T, sim.D, sim.C, sim.S, sim.work, sim._acc, sim._dmax, sim._bad)]
@@ -69,7 +69,7 @@ def kernel_times(sim: Simulation, reps: int = 20, groups: int = 5) -> dict:
         return float(np.median(out))
 
     t_force = med(sim.compute_forces, reps)
-    t_kick = med(lambda: _kick(s.x, s.v, s.omega, sim.F, sim.T, sim.D, sim.C, sim.S, sim.inv_m, sim.inv_I, 0.0,
+    t_kick = med(lambda: kick(s.x, s.v, s.omega, sim.F, sim.T, sim.D, sim.C, sim.S, sim.inv_m, sim.inv_I, 0.0,
                                sim.gravity * 0.0, b.lx, b.ly, s.image, nl.x_ref, nl.lim2, nl.small, sim._dmax,
                                sim._bad, sim._acc, True), reps)
     t_build = med(lambda: nl.build(s.x, s.radius, half_skin), max(1, reps // 10))

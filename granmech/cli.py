@@ -111,12 +111,12 @@ def materials(json_out: bool = typer.Option(False, "--json", help="print JSON (S
               omega_twist_star: Optional[float] = WTwistOpt,
               dt: Optional[float] = typer.Option(None, "--dt", help="time step to evaluate [s]")):
     """Material parameters and every derived quantity (SI)."""
-    from .timestep import check_timestep, format_report
+    from .timestep import check_timestep, format_report, material_report
 
     mat = _material(gamma, A, radius, eta_slide=eta_slide, eta_roll=eta_roll, eta_twist=eta_twist,
                     v_slide_star=v_slide_star, omega_roll_star=omega_roll_star,
                     omega_twist_star=omega_twist_star)
-    d = {**mat.to_dict(), **mat.derived(dt)}
+    d = {**mat.to_dict(), **material_report(mat, dt)}
     if json_out:
         typer.echo(_json(d))
         return
@@ -482,13 +482,16 @@ def paper(scale: str = typer.Option("tiny", "--scale", help="tiny | reduced | fu
           workers: Optional[int] = typer.Option(None, "--workers", help="local workers (default: one per core)"),
           threads: Optional[int] = typer.Option(None, "--threads",
                                                 help="numba threads per worker (default: cores // workers)"),
+          executor: str = typer.Option("dask", "--executor", help="dask | serial (one run after the other here)"),
           quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar")):
     """The reference study (Ringl et al. 2012): the sweep, figures fig01-fig11 and report.md."""
     from .paper import run_paper
+    from .study import check_executor
 
+    check_executor(executor, scheduler=scheduler, workers=workers, threads_per_worker=threads)
     out = out if out is not None else Path(f"paper-{scale}")
     res = run_paper(scale, out, scheduler=scheduler, workers=workers, threads_per_worker=threads,
-                    progress=not quiet)
+                    progress=not quiet, executor=executor)
     typer.echo(f"{res['n_runs']} runs ({res['n_failed']} failed), sweep {res['sweep_wall_s']:.1f} s, "
                f"figures {res['figures_wall_s']:.1f} s, total {res['wall_s']:.1f} s")
     typer.echo(f"report: {res['report']}")

@@ -1,7 +1,7 @@
 """Two-body collisions: restitution, contact time, sticking (docs/model.md §2.5, "A").
 
 A grain hits a grain (or the radius-3R projectile) at relative speed v, run with
-the full engine (:class:`granmech.integrator.Simulation`).  The contact time is
+the full engine (:class:`granmech.engine.Simulation`).  The contact time is
 measured from first touch to separation with linear interpolation of the
 overlap between steps; the normal coefficient of restitution is the ratio of
 the relative normal speeds after and before.  The pair is "stuck" when, in
@@ -20,7 +20,7 @@ import numpy as np
 
 from .material import Material, ParameterError
 from .state import GRAIN, PROJECTILE, Box, State
-from .integrator import Simulation
+from .engine import Simulation
 
 #: steps per contact time scale in a collision run
 STEPS_PER_SCALE = 400

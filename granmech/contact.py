@@ -18,6 +18,7 @@ their viscosities are limited to what one step can resolve (:func:`friction_fact
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 from numba import njit
 
@@ -35,6 +36,17 @@ def params_in_registers(p):
 
 #: number of dissipation channels: normal damping, sliding, rolling, twisting
 N_CHANNELS = 4
+#: what :func:`pair_interaction` returns, by name (SI): the force on i (on j its
+#: negative), the torques on i and on j, the power of each dissipation channel [W],
+#: and the dissipative parts for the energy ledger -- the damping part of the
+#: normal force on i, the sliding force on i, the sliding torques on i and on j,
+#: the rolling and the twisting torque on i (on j their negatives)
+PairResult = namedtuple("PairResult", [
+    "fx", "fy", "fz", "tix", "tiy", "tiz", "tjx", "tjy", "tjz",
+    "p_normal", "p_slide", "p_roll", "p_twist",
+    "damp_x", "damp_y", "damp_z", "slide_x", "slide_y", "slide_z",
+    "slide_tix", "slide_tiy", "slide_tiz", "slide_tjx", "slide_tjy", "slide_tjz",
+    "roll_x", "roll_y", "roll_z", "twist_x", "twist_y", "twist_z"])
 #: outputs of :func:`pair_interaction` that the integrator adds to the bodies:
 #: force, two torques, and 15 of the 18 dissipative parts (the twisting torque
 #: is what remains of the torque once sliding and rolling are taken off, so the
@@ -162,16 +174,17 @@ def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
     shares of the friction update (:func:`friction_factor`; zero
     for a body held fixed); p the kernel parameter vector.
 
-    Returns a tuple of 31 floats:
+    Returns a :data:`PairResult` (31 floats, by name and in this order):
 
-    * [0:9] ``fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz``: the force on i (the
+    * ``fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz``: the force on i (the
       force on j is its negative), the torques on i and on j;
-    * [9:13] ``p_normal, p_slide, p_roll, p_twist``: the power dissipated by each
+    * ``p_normal, p_slide, p_roll, p_twist``: the power dissipated by each
       channel at the given velocities [W] (each >= 0);
-    * [13:31] the dissipative parts, for the exact work bookkeeping of the
-      integrator: the damping part of the normal force on i (3), the sliding
-      force on i (3), the sliding torques on i (3) and on j (3), the rolling
-      torque on i (3) and the twisting torque on i (3) (on j: the negatives).
+    * the dissipative parts, for the exact work bookkeeping of the
+      integrator: ``damp_*`` the damping part of the normal force on i,
+      ``slide_*`` the sliding force on i, ``slide_ti*``, ``slide_tj*`` the sliding
+      torques on i and on j, ``roll_*`` and ``twist_*`` the rolling and the
+      twisting torque on i (on j: the negatives).
 
     All zero when the grains do not overlap.
 
@@ -219,7 +232,7 @@ def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
     # ---- sliding: velocity of the two surfaces at the contact point (docs/model.md §2.2)
     # x_c lies on the line of centres at a_i from i (a_j = d - a_i from j); the
     # relative velocity of the material points there is
-    # v_c = (v_i - v_j) - (a_i w_i + a_j w_j) x n.  (docs/model.md §2.2 writes the lever
+    # v_c = (v_i - v_j) - (a_i w_i + a_j w_j) x n.  (The common form has the lever
     # arms R_i, R_j; they differ from a_i, a_j by ~delta/2, and with them the
     # force could face the true contact velocity and do positive work when the
     # surfaces nearly co-move.  With a_i, a_j the law is strictly dissipative
@@ -281,12 +294,12 @@ def pair_interaction(dx, dy, dz, vix, viy, viz, vjx, vjy, vjz,
     fdx = f_diss * nx
     fdy = f_diss * ny
     fdz = f_diss * nz
-    return (fn * nx + ftx, fn * ny + fty, fn * nz + ftz,
-            six + rx + qx, siy + ry + qy, siz + rz + qz,
-            sjx - rx - qx, sjy - ry - qy, sjz - rz - qz,
-            p_normal, p_slide, p_roll, p_twist,
-            fdx, fdy, fdz, ftx, fty, ftz, six, siy, siz, sjx, sjy, sjz,
-            rx, ry, rz, qx, qy, qz)
+    return PairResult(fn * nx + ftx, fn * ny + fty, fn * nz + ftz,
+                      six + rx + qx, siy + ry + qy, siz + rz + qz,
+                      sjx - rx - qx, sjy - ry - qy, sjz - rz - qz,
+                      p_normal, p_slide, p_roll, p_twist,
+                      fdx, fdy, fdz, ftx, fty, ftz, six, siy, siz, sjx, sjy, sjz,
+                      rx, ry, rz, qx, qy, qz)
 
 
 @njit(cache=True, inline="always")

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import ImpactConfig
-from .integrator import Simulation
+from .engine import Simulation
 from .io import LEDGER, SERIES, Checkpoint, RunRecord, load_target, read_run, write_run
 from .material import Material, ParameterError
 from .state import PROJECTILE, State

@@ -205,7 +205,7 @@ class Material:
         The work needed to pull a contact at rest from delta_equ to delta = 0 is
         f_adh delta_equ - (8/15) M sqrt(R_red) delta_equ^(5/2) = (3/5) f_adh
         delta_equ; the paper quotes f_adh delta_equ, which is the
-        adhesive part alone.  Both are reported by :meth:`derived`.
+        adhesive part alone.  Both are reported by :func:`granmech.timestep.material_report`.
         """
         return self.f_adh(ri, rj) * self.delta_equ(ri, rj)
 
@@ -314,38 +314,6 @@ class Material:
         return np.array([self.reduced_modulus, self.shear_modulus, self.gamma, self.xi,
                          self.A, self.eta_slide, self.eta_roll, self.eta_twist, float(dt)],
                         dtype=np.float64)
-
-    def derived(self, dt: float | None = None) -> dict:
-        """Every derived quantity for two grains (SI), as printed by ``granmech materials``."""
-        from .timestep import default_timestep  # local: timestep imports material
-
-        d = self.delta_equ()
-        out = {
-            "radius": self.radius,
-            "grain_mass": self.grain_mass,
-            "grain_inertia": self.inertia(),
-            "reduced_radius": self.reduced_radius(),
-            "reduced_modulus": self.reduced_modulus,
-            "shear_modulus": self.shear_modulus,
-            "f_adh": self.f_adh(),
-            "delta_equ": d,
-            "contact_radius_equ": self.contact_radius(d),
-            "E_break": self.E_break(),
-            "E_break_total": 0.6 * self.E_break(),
-            "rolling_torque": self.rolling_torque(),
-            "E_roll_90": self.E_roll_90(),
-            "sliding_force_equ": self.sliding_force(d),
-            "twisting_torque_equ": self.twisting_torque(d),
-            "contact_period_equ": self.contact_period_equ(),
-            "hertz_time_1mps": self.hertz_contact_time(1.0),
-            "hertz_time_30mps": self.hertz_contact_time(30.0),
-            "dt_default": default_timestep(self),
-        }
-        out.update({f"crossover_{k}": v for k, v in self.crossover_rates().items()})
-        out.update({k: getattr(self, k) for k in CROSSOVERS})
-        dt_eval = out["dt_default"] if dt is None else dt
-        out.update({f"eta_dt_over_meff_{k}": v for k, v in self.eta_dt_ratios(dt_eval).items()})
-        return out
 
 
 #: 2 * integral_0^1 dx / sqrt(1 - x^(5/2)) * (15/16)^(2/5), the integral being

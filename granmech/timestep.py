@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 import warnings
 
-from .material import Material, ParameterError
+from .material import CROSSOVERS, Material, ParameterError
 
 #: Steps per Hertz collision at v_max in the default time step.
 STEPS_PER_COLLISION = 20
@@ -75,6 +75,38 @@ def check_timestep(mat: Material, dt: float, v_max: float = V_MAX_DEFAULT) -> di
                       stacklevel=2)
     return {**ts, "dt": dt, "steps_per_collision": tc / dt, "steps_per_period_equ": teq / dt,
             **{f"eta_dt_over_meff_{k}": v for k, v in ratios.items()}}
+
+
+def material_report(mat: Material, dt: float | None = None) -> dict:
+    """Every derived quantity of a material for two grains (SI), with the default Δt and
+    the η Δt ratios at ``dt`` (default: that Δt), as ``granmech materials`` prints them."""
+    d = mat.delta_equ()
+    out = {
+        "radius": mat.radius,
+        "grain_mass": mat.grain_mass,
+        "grain_inertia": mat.inertia(),
+        "reduced_radius": mat.reduced_radius(),
+        "reduced_modulus": mat.reduced_modulus,
+        "shear_modulus": mat.shear_modulus,
+        "f_adh": mat.f_adh(),
+        "delta_equ": d,
+        "contact_radius_equ": mat.contact_radius(d),
+        "E_break": mat.E_break(),
+        "E_break_total": 0.6 * mat.E_break(),
+        "rolling_torque": mat.rolling_torque(),
+        "E_roll_90": mat.E_roll_90(),
+        "sliding_force_equ": mat.sliding_force(d),
+        "twisting_torque_equ": mat.twisting_torque(d),
+        "contact_period_equ": mat.contact_period_equ(),
+        "hertz_time_1mps": mat.hertz_contact_time(1.0),
+        "hertz_time_30mps": mat.hertz_contact_time(30.0),
+        "dt_default": default_timestep(mat),
+    }
+    out.update({f"crossover_{k}": v for k, v in mat.crossover_rates().items()})
+    out.update({k: getattr(mat, k) for k in CROSSOVERS})
+    dt_eval = out["dt_default"] if dt is None else dt
+    out.update({f"eta_dt_over_meff_{k}": v for k, v in mat.eta_dt_ratios(dt_eval).items()})
+    return out
 
 
 def format_report(rep: dict) -> str:

@@ -7,7 +7,7 @@ import pytest
 
 from granmech.analysis import NotComputedError, Stopping, fit_depth_inverse_phi, fit_depth_log_speed
 from granmech.analysis.figures import save
-from granmech.analysis.stopping import poncelet_speed, poncelet_time
+from granmech.analysis.drag import poncelet_speed, poncelet_time
 
 R = 0.76e-6
 M_GRAIN = 3.6776e-15

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from granmech.analysis import SUMMARY_KEYS, analyze_arrays
-from granmech.analysis.stopping import poncelet_speed
+from granmech.analysis.drag import poncelet_speed
 from granmech.analysis.synthetic import carve, random_packing
 
 R = 0.76e-6

@@ -18,7 +18,7 @@ from scipy.integrate import solve_ivp
 
 from conftest import R0, approx, delta_equ, f_adh, hertz_time, reduced_modulus, reduced_radius, sphere_mass
 from granmech.collide import collide
-from granmech.integrator import Simulation
+from granmech.engine import Simulation
 from granmech.material import Material, ParameterError
 from granmech.state import Box, State
 from granmech.timestep import default_timestep
@@ -223,7 +223,7 @@ def test_dt_convergence_oblique_with_friction():
     as dt is halved (dt0 = default step, ~40 steps per collision).
 
     The velocity-dependent forces are evaluated at the half-step velocities
-    (granmech.integrator), an O(dt) error: the contact time converges at order 1, not 2.
+    (granmech.engine), an O(dt) error: the contact time converges at order 1, not 2.
     Restitution and friction work are already converged to < 2e-4 at dt0 (their differences
     sit at the level where higher-order terms and round-off take over)."""
     dt0 = default_timestep(MAT)

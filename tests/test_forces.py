@@ -17,9 +17,9 @@ import pytest
 
 from conftest import R0
 from granmech.contact import pair_interaction
-from granmech.integrator import Simulation
+from granmech.engine import Simulation
 from granmech.material import Material
-from granmech.neighbors import brute_force_pairs
+from granmech.engine.neighbors import brute_force_pairs
 from granmech.state import PROJECTILE, Box, State
 
 MAT = Material()
@@ -147,7 +147,7 @@ def test_kernel_timing_leaves_the_run_unchanged():
 def test_ledger_off_same_trajectory_no_work():
     """The ledger only books work: switched off, the trajectory is bit for bit
     the same, and asking for the work is refused with a clear error."""
-    from granmech.integrator import SimulationError
+    from granmech.engine import SimulationError
     a = Simulation(_packing(4), MAT)
     b = Simulation(_packing(4), MAT, ledger=False)
     a.run(300)
@@ -173,7 +173,7 @@ def test_pair_law_runs_in_simd_lanes():
     results, so only this test notices."""
     import re
 
-    from granmech import integrator
+    from granmech.engine import forces as integrator
 
     blk = integrator._pair_block
     opts = {k: v for k, v in blk.targetoptions.items() if k not in ("cache", "nopython")}

@@ -43,7 +43,7 @@ from granmech import io as gio
 from granmech.cli import app
 from granmech.config import ImpactConfig
 from granmech.impact import SERIES, ImpactRun, setup_impact
-from granmech.integrator import Simulation, SimulationError
+from granmech.engine import Simulation, SimulationError
 from granmech.material import Material
 from granmech.state import GRAIN, PROJECTILE
 from granmech.target import build_target

@@ -1,4 +1,4 @@
-"""The integrator (granmech.integrator.Simulation) on many-grain systems, the
+"""The integrator (granmech.engine.Simulation) on many-grain systems, the
 friction stability of a compacted cluster (docs/model.md §2.5) and the time-step checks.
 
 Conservation laws are checked against their definitions computed here from the
@@ -18,8 +18,8 @@ import pytest
 
 from conftest import (approx, R0, angular_momentum, delta_equ, fcc_cluster, hertz_time, jittered_cubic_cluster,
                       kinetic_energy, reduced_modulus, reduced_radius, shear_modulus, sphere_mass)
-from granmech.integrator import LIST_LEAD, SKIN_R, Simulation, SimulationError
-from granmech.neighbors import brute_force_pairs
+from granmech.engine import LIST_LEAD, SKIN_R, Simulation, SimulationError
+from granmech.engine.neighbors import brute_force_pairs
 from granmech.material import Material, ParameterError
 from granmech.state import Box, State
 from granmech.timestep import check_timestep, default_timestep
@@ -194,28 +194,6 @@ def test_bit_identical_with_1_and_2_threads(restore_threads):
         pytest.skip("only one numba thread available: identity checked trivially")
 
 
-def test_restore_from_a_checkpoint_with_15_ledger_components():
-    """Checkpoints of earlier versions keep the twisting torque as D[:, 12:15]:
-    they resume with the first 12 columns, on the same trajectory, and the
-    twisting work (now T less the sliding and rolling torques) agrees to round-off."""
-    st = jittered_cubic_cluster(MAT, periodic=True, seed=4)
-    sim = Simulation(st, MAT)
-    sim.run(300)
-    nl = sim.nlist
-    twist = sim.T - sim.D[:, 6:9] - sim.D[:, 9:12]
-    old_D = np.hstack([sim.D, twist])
-    assert old_D.shape == (st.n, 15)
-    st2 = st.copy()
-    sim2 = Simulation.restore(st2, MAT, sim.dt, nl.x_ref.copy(), nl.x_large_build, sim.F.copy(),
-                              sim.T.copy(), old_D, sim.work.copy(), nl.stats.builds,
-                              nl.stats.large_builds, sim._d_small_at_large_build)
-    assert np.array_equal(sim2.D, sim.D)
-    sim.run(400)
-    sim2.run(400)
-    assert np.array_equal(st.x, st2.x) and np.array_equal(st.v, st2.v)
-    assert sim.work[3] > 0.0
-    np.testing.assert_allclose(sim2.work, sim.work, rtol=1e-12, atol=0.0)
-
 
 def test_quiet_skins_change_no_force(monkeypatch):
     """With the bodies kept in one order (no reordering after the first build),
@@ -224,8 +202,8 @@ def test_quiet_skins_change_no_force(monkeypatch):
     steps (from other cells, other lead positions) may hold a body's touching
     pairs in another order, and the force sums then round differently (here the
     first difference, 4e-22 m, appears after ~1000 steps)."""
-    import granmech.integrator as integrator
-    monkeypatch.setattr(integrator, "SORT_EVERY", 10**9)
+    import granmech.engine.simulation as simulation
+    monkeypatch.setattr(simulation, "SORT_EVERY", 10**9)
     build_steps = []
     rebuild = Simulation.rebuild
 
@@ -256,7 +234,7 @@ def test_a_quiet_grain_crossing_its_skin_in_one_step(monkeypatch):
     build) makes the run build again with the full skin for all, and go on
     with every contact listed; crossing even skin/2 in one step stops the run
     with a message naming dt."""
-    import granmech.neighbors as neighbors
+    import granmech.engine.neighbors as neighbors
     real = neighbors._adaptive_half_skins
     for per_step, fails in ((0.05 * R0, False), (0.5 * R0, True)):
         st = fcc_cluster(MAT, cells=(4, 4, 3))
@@ -286,8 +264,7 @@ def test_a_quiet_grain_crossing_its_skin_in_one_step(monkeypatch):
 
 def test_restore_replays_per_body_skins():
     """A checkpoint taken while quiet and full skins are both in use resumes bit
-    for bit with its half skins; one without them (older files) resumes with
-    the full skin for all, on the same trajectory to round-off."""
+    for bit with its half skins."""
     st = _impact_on_fcc_block()
     sim = Simulation(st, MAT)
     sim.run(150)
@@ -295,17 +272,14 @@ def test_restore_replays_per_body_skins():
     assert np.unique(nl.half_skin[nl.small]).size == 2
     ck = (sim.dt, nl.x_ref.copy(), nl.x_large_build.copy(), sim.F.copy(), sim.T.copy(),
           sim.D.copy(), sim.work.copy(), nl.stats.builds, nl.stats.large_builds,
-          sim._d_small_at_large_build)
-    st2, st3 = st.copy(), st.copy()
+          sim.d_small_at_large_build)
+    st2 = st.copy()
     sim2 = Simulation.restore(st2, MAT, *ck, half_skin=nl.half_skin.copy())
-    sim3 = Simulation.restore(st3, MAT, *ck)
     assert np.array_equal(sim2.nlist.pairs(), nl.pairs())
-    assert np.all(sim3.nlist.half_skin == 0.5 * sim3.skin)
-    for s in (sim, sim2, sim3):
+    for s in (sim, sim2):
         s.run(300)
     assert np.array_equal(st.x, st2.x) and np.array_equal(st.v, st2.v)
     assert np.array_equal(sim.work, sim2.work)
-    np.testing.assert_allclose(by_id(st3, st3.x), by_id(st, st.x), rtol=0, atol=1e-9 * R0)
 
 
 def test_list_rebuilt_when_a_grain_moves_half_the_skin():
@@ -414,7 +388,7 @@ def test_large_body_list_rebuilt_when_it_moves_its_skin():
 # ====================================================================== the scheme itself
 def two_body_reference(mat, v, nsteps, dt, gamma_on=True):
     """Independent velocity Verlet (docs/model.md §2.6) of a head-on pair along z with the docs/model.md §2.1 force,
-    the velocity-dependent damping evaluated at the half-step velocities (granmech.integrator docs)."""
+    the velocity-dependent damping evaluated at the half-step velocities (granmech.engine.kick docs)."""
     R = mat.radius
     m = sphere_mass(R, mat.density)
     M = mat.youngs_modulus / (2 * (1 - mat.poisson_ratio**2))
@@ -869,7 +843,7 @@ sys.path.insert(0, "tests")
 import numpy as np
 from conftest import fcc_cluster
 from granmech.material import Material
-from granmech.integrator import Simulation
+from granmech.engine import Simulation
 mat = Material()
 st = fcc_cluster(mat, cells=(3, 3, 2))
 st.v[:] = np.random.default_rng(0).normal(0, 30.0, st.v.shape)

@@ -45,7 +45,15 @@ def imports(path: Path):
         if isinstance(node, ast.ImportFrom):
             if node.level:
                 base = package[:len(package) - (node.level - 1)] if node.level > 1 else package
-                target = (*base, *(node.module.split(".") if node.module else ()))
+                if node.module is None:           # from . import module, ...
+                    for a in node.names:
+                        if (ROOT.joinpath(*base, a.name + ".py").exists()
+                                or ROOT.joinpath(*base, a.name).is_dir()):
+                            yield (*base, a.name), []
+                        else:
+                            yield tuple(base), [a.name]
+                    continue
+                target = (*base, *node.module.split("."))
             elif node.module and node.module.split(".")[0] == "granmech":
                 target = tuple(node.module.split(".")[1:])
             else:

@@ -15,6 +15,7 @@ import pytest
 from conftest import (approx, GAMMA0, NU0, R0, RHO0, XI0, Y0, delta_equ, f_adh, hertz_time,
                       reduced_modulus, reduced_radius, shear_modulus, sphere_mass)
 from granmech.material import Material, ParameterError
+from granmech.timestep import material_report
 
 
 # ------------------------------------------------------------------ defaults
@@ -79,7 +80,7 @@ def test_work_to_break_contact(mat):
     rr, de, M = R0 / 2, delta_equ(R0 / 2), reduced_modulus()
     work = f_adh(rr) * de - 8.0 / 15.0 * M * math.sqrt(rr) * de**2.5
     assert work == approx(0.6 * f_adh(rr) * de, rel=1e-12)
-    assert mat.derived()["E_break_total"] == approx(work, rel=1e-12)
+    assert material_report(mat)["E_break_total"] == approx(work, rel=1e-12)
 
 
 def test_time_scales_closed_forms(mat):

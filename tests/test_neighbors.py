@@ -1,4 +1,4 @@
-"""Neighbour search (granmech.neighbors): the cell/Verlet lists must find exactly
+"""Neighbour search (granmech.engine.neighbors): the cell/Verlet lists must find exactly
 the pairs of a brute-force minimum-image search.
 
 The reference (``reference_pairs``) is written here from the definition: a pair
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from conftest import R0
-from granmech.neighbors import NeighborList, brute_force_pairs
+from granmech.engine.neighbors import NeighborList, brute_force_pairs
 from granmech.state import Box
 
 R = R0

@@ -35,7 +35,8 @@ from .ejecta import (K_B, Ejecta, EjectaDistributions, EjectaSample, contact_clu
 from .energy import EnergyBudget
 from .figures import new_figure, save
 from .grid import AxisGrid
-from .stopping import Stopping, fit_depth_inverse_phi, fit_depth_log_speed, poncelet_speed, poncelet_time
+from .drag import fit_depth_inverse_phi, fit_depth_log_speed, poncelet_speed, poncelet_time
+from .stopping import Stopping
 from .summary import SUMMARY_KEYS, analyze_arrays, impact_axis
 
 __all__ = [

@@ -6,7 +6,6 @@ in docs/study.md, "Keys, files, exactly once".
 
 from __future__ import annotations
 
-import json
 import os
 import socket
 import time
@@ -16,6 +15,7 @@ from pathlib import Path
 
 from .. import __version__
 from ..config import ImpactConfig
+from ..io import read_config, run_state
 from .keys import target_config, target_material
 from .spec import Point
 from .store import ensure_config, file_lock, load_record, log_attempt, now_utc, run_dir, target_path, write_json
@@ -48,23 +48,9 @@ def ensure_target(point: Point, out_dir: str | os.PathLike) -> Path:
     return path
 
 
-def _run_file_state(path: Path) -> str:
-    """'complete', 'incomplete' or 'unreadable' for an existing run file."""
-    import h5py
-
-    try:
-        with h5py.File(path, "r") as f:
-            return "complete" if bool(f.attrs.get("complete", False)) else "incomplete"
-    except OSError:
-        return "unreadable"
-
-
 def _used_offset(path: Path) -> tuple:
     """The impact offset (x, y) [R] the run used (drawn when ``random_offset_R`` > 0)."""
-    import h5py
-
-    with h5py.File(path, "r") as f:
-        off = json.loads(f["config"].attrs["json"]).get("offset_R", [None, None])
+    off = read_config(path).get("offset_R", [None, None])
     return float(off[0]), float(off[1])
 
 
@@ -74,7 +60,7 @@ def _open_run(point: Point, out_dir: Path, d: Path):
 
     rp = d / "run.h5"
     if rp.exists():
-        state = _run_file_state(rp)
+        state = run_state(rp)
         if state == "complete":
             return None, "analysed"
         if state == "incomplete":

@@ -22,7 +22,7 @@ def settle_check(state: State, material: Material, steps: int = 10_000, dt: floa
     would hide, docs/model.md §2.5) and the largest angular velocity, each as the maximum
     over the run and at its end, and the kinetic energy.  The state is copied.
     """
-    from ..integrator import Simulation
+    from ..engine import Simulation
 
     if steps < 1:
         raise ParameterError(f"settling steps must be >= 1 (steps), got {steps}")

@@ -48,6 +48,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from .bundles import PairLists
+
 
 @njit(cache=True, inline="always")
 def minimum_image(d, L):
@@ -150,9 +152,8 @@ def _scan_range(i, x, radius, hs, lx, ly, cell_items, q0, q1, index, base, cnt, 
     """Append to row i every body j >= jmin of cell_items[q0:q1] within the
     cutoff r_i + r_j + hs_i + hs_j (hs: per-body half skins).
 
-    Called, not inlined: its seven call sites in :func:`_verlet_rows` made
-    that kernel's cold compile 11 s, against 7 s now with the called
-    function's own compiles (list builds no slower: 0.97)."""
+    Called, not inlined: its seven call sites in :func:`_verlet_rows` share
+    one compiled copy (a shorter cold compile; benchmarks/README.md)."""
     for q in range(q0, q1):
         j = cell_items[q]
         if j < jmin or j == i:
@@ -628,7 +629,7 @@ class NeighborList:
         if need + 4 < self.cap // 2:        # narrower rows from the next build on
             self.cap = need + 4
         self._grid_cache = (zmin, nz, cell_start, cell_items)
-        self._build_large(x, radius)
+        self.build_large(x, radius)
         self.x_ref[:] = x
         self.stats.builds += 1
         self.stats.pairs = total
@@ -645,17 +646,15 @@ class NeighborList:
         self.build(np.ascontiguousarray(x_ref), radius,
                    half_skin=0.5 * self.skin if half_skin is None else half_skin)
         if x_large_build is not None and len(self.large_ids):
-            self._build_large(np.ascontiguousarray(x_large_build), radius)
+            self.build_large(np.ascontiguousarray(x_large_build), radius)
         self.stats.builds, self.stats.large_builds = int(builds), int(large_builds)
 
-    def kernel_lists(self) -> tuple:
-        """The pair lists as the force kernels take them: (own_i, own_j,
-        own_start, cross_i, cross_j, cross_i_start, cross_by_j, cross_j_start);
-        see :func:`_flatten_pairs`."""
-        return (self.own_i, self.own_j, self.own_start, self.cross_i, self.cross_j,
-                self.cross_i_start, self.cross_by_j, self.cross_j_start)
+    def kernel_lists(self) -> PairLists:
+        """The pair lists as the force kernels take them (see :func:`_flatten_pairs`)."""
+        return PairLists(self.own_i, self.own_j, self.own_start, self.cross_i, self.cross_j,
+                         self.cross_i_start, self.cross_by_j, self.cross_j_start)
 
-    def _build_large(self, x, radius):
+    def build_large(self, x, radius):
         if len(self.large_ids) == 0:
             return
         zmin, nz, cell_start, cell_items = self._grid_cache

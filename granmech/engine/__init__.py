@@ -1,0 +1,18 @@
+"""The engine: velocity Verlet for translation and rotation of spheres of any radius,
+on neighbour lists, with the energy ledger (docs/model.md §2.6, ARCHITECTURE.md).
+
+==========================  ================================================
+:mod:`.neighbors`           cell grid, half Verlet lists in body ranges, per-body skins
+:mod:`.forces`              the force loop (pair law in SIMD lanes)
+:mod:`.kick`                kicks, drift, booked power per channel, :func:`advance`
+:mod:`.energy`              potential energy and contact counts
+:mod:`.simulation`          :class:`Simulation`: state, lists, run, energies, restore
+==========================  ================================================
+"""
+
+from .neighbors import NeighborList
+from .simulation import (CHANNELS, FORCE_CHUNKS, LIST_LEAD, QUIET_SKIN_R, SKIN_R, SORT_EVERY, Simulation,
+                         SimulationError)
+
+__all__ = ["NeighborList", "Simulation", "SimulationError", "CHANNELS", "FORCE_CHUNKS", "LIST_LEAD",
+           "QUIET_SKIN_R", "SKIN_R", "SORT_EVERY"]

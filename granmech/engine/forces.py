@@ -1,0 +1,291 @@
+"""The force loop: every listed pair that overlaps, through the pair law in SIMD lanes.
+
+Pairs are gathered into a block buffer whose column advances only when the pair
+overlaps (no branch); a full block runs :func:`granmech.contact.pair_interaction`
+on all its columns at once, and the results are added to both bodies.  Each of
+the fixed body ranges writes only its own bodies, so the forces are the same
+for any number of threads (ARCHITECTURE.md, "The force loop").
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from ..contact import N_PAIR_RESULTS, pair_interaction, params_in_registers
+from .neighbors import closer_than, minimum_image
+
+#: dissipative components per body kept for the energy ledger (see :func:`_add_i`)
+N_LEDGER = 12
+
+
+@njit(cache=True, inline="always")
+def touching(x, radius, i, j, lx, ly):
+    """Whether bodies i and j overlap."""
+    return closer_than(x, i, j, radius[i] + radius[j], lx, ly)
+
+
+#: pairs per block of the vectorised force loop (a literal size: the compiler
+#: then proves that the rows of the block buffer do not overlap)
+BLK = 64
+#: rows of the block buffer: inputs (separation 3, velocities 6, spins 6,
+#: radii 2, inertia shares 4) and the pair's results used by the integrator
+#: (NRES, see _add_i)
+NIN = 21
+NRES = N_PAIR_RESULTS
+NROW = NIN + NRES
+#: the pair's results in the block buffer, rows after the NIN inputs (3 each):
+#: force on i, torques on i and on j, the damping part of the normal force on i,
+#: the sliding force on i, the sliding torques on i and on j, the rolling torque on i
+R_F, R_TI, R_TJ, R_DAMP, R_SLIDE, R_SLIDE_TI, R_SLIDE_TJ, R_ROLL = 0, 3, 6, 9, 12, 15, 18, 21
+
+
+@njit(cache=True, inline="always")
+def _gather(buf, k, x, v, w, S, i, j, lx, ly):
+    """Inputs of pair (i, j) into column k of the block buffer; 1 if the two
+    bodies overlap, else 0.  S (N, 3) holds each body's radius [m] and its
+    inertia shares Z/m [1/kg], Z/I [1/(kg m^2)] of the friction update
+    (one row: the three values share a cache line)."""
+    dx = minimum_image(x[i, 0] - x[j, 0], lx)
+    dy = minimum_image(x[i, 1] - x[j, 1], ly)
+    dz = x[i, 2] - x[j, 2]
+    ri = S[i, 0]
+    rj = S[j, 0]
+    buf[0 * BLK + k] = dx
+    buf[1 * BLK + k] = dy
+    buf[2 * BLK + k] = dz
+    for m in range(3):
+        buf[(3 + m) * BLK + k] = v[i, m]
+        buf[(6 + m) * BLK + k] = v[j, m]
+        buf[(9 + m) * BLK + k] = w[i, m]
+        buf[(12 + m) * BLK + k] = w[j, m]
+    buf[15 * BLK + k] = ri
+    buf[16 * BLK + k] = rj
+    buf[17 * BLK + k] = S[i, 1]
+    buf[18 * BLK + k] = S[i, 2]
+    buf[19 * BLK + k] = S[j, 1]
+    buf[20 * BLK + k] = S[j, 2]
+    rs = ri + rj
+    return 1 if dx * dx + dy * dy + dz * dz < rs * rs else 0
+
+
+@njit(cache=True, error_model="numpy")
+def _pair_block(buf, p):
+    """The pair law on the BLK columns of the block buffer (a vectorised loop).
+
+    :func:`granmech.contact.pair_interaction` is branch-free, so the compiler
+    evaluates BLK pairs in SIMD lanes; columns beyond the filled ones hold
+    stale inputs whose results are never used.  Two things keep the loop
+    vectorisable (a test reads the compiled code): the parameters are copied
+    into registers first (:func:`granmech.contact.params_in_registers`: the
+    compiler cannot prove that p and buf do not overlap), and the numpy error model
+    (the Python one turns each division into a branch raising
+    ZeroDivisionError).
+
+    A called function, not inlined, so that its six call sites share one
+    compiled copy of the vectorised pair law (a cold compile takes half as long).
+    """
+    q = params_in_registers(p)
+    for k in range(BLK):
+        r = pair_interaction(buf[0 * BLK + k], buf[1 * BLK + k], buf[2 * BLK + k],
+                             buf[3 * BLK + k], buf[4 * BLK + k], buf[5 * BLK + k],
+                             buf[6 * BLK + k], buf[7 * BLK + k], buf[8 * BLK + k],
+                             buf[9 * BLK + k], buf[10 * BLK + k], buf[11 * BLK + k],
+                             buf[12 * BLK + k], buf[13 * BLK + k], buf[14 * BLK + k],
+                             buf[15 * BLK + k], buf[16 * BLK + k], buf[17 * BLK + k],
+                             buf[18 * BLK + k], buf[19 * BLK + k], buf[20 * BLK + k], q)
+        # one store per result, rows by name (a loop over a tuple would not vectorise)
+        buf[(NIN + R_F + 0) * BLK + k] = r.fx
+        buf[(NIN + R_F + 1) * BLK + k] = r.fy
+        buf[(NIN + R_F + 2) * BLK + k] = r.fz
+        buf[(NIN + R_TI + 0) * BLK + k] = r.tix
+        buf[(NIN + R_TI + 1) * BLK + k] = r.tiy
+        buf[(NIN + R_TI + 2) * BLK + k] = r.tiz
+        buf[(NIN + R_TJ + 0) * BLK + k] = r.tjx
+        buf[(NIN + R_TJ + 1) * BLK + k] = r.tjy
+        buf[(NIN + R_TJ + 2) * BLK + k] = r.tjz
+        buf[(NIN + R_DAMP + 0) * BLK + k] = r.damp_x
+        buf[(NIN + R_DAMP + 1) * BLK + k] = r.damp_y
+        buf[(NIN + R_DAMP + 2) * BLK + k] = r.damp_z
+        buf[(NIN + R_SLIDE + 0) * BLK + k] = r.slide_x
+        buf[(NIN + R_SLIDE + 1) * BLK + k] = r.slide_y
+        buf[(NIN + R_SLIDE + 2) * BLK + k] = r.slide_z
+        buf[(NIN + R_SLIDE_TI + 0) * BLK + k] = r.slide_tix
+        buf[(NIN + R_SLIDE_TI + 1) * BLK + k] = r.slide_tiy
+        buf[(NIN + R_SLIDE_TI + 2) * BLK + k] = r.slide_tiz
+        buf[(NIN + R_SLIDE_TJ + 0) * BLK + k] = r.slide_tjx
+        buf[(NIN + R_SLIDE_TJ + 1) * BLK + k] = r.slide_tjy
+        buf[(NIN + R_SLIDE_TJ + 2) * BLK + k] = r.slide_tjz
+        buf[(NIN + R_ROLL + 0) * BLK + k] = r.roll_x
+        buf[(NIN + R_ROLL + 1) * BLK + k] = r.roll_y
+        buf[(NIN + R_ROLL + 2) * BLK + k] = r.roll_z
+
+
+@njit(cache=True, inline="always")
+def _add_i(F, T, D, C, i, r, k, sm, sk):
+    """Add body i's share of pair k's results r[m * sm + k * sk], m < NRES (the rows
+    R_F, R_TI, ... of the block buffer).  C (N,) counts the body's contacts.  D (N, 12) collects
+    them per body: normal damping force [0:3], sliding force [3:6], sliding
+    torque [6:9], rolling torque [9:12].
+    The twisting torque is not stored: the normal force is central, so the
+    torque is the sum of the sliding, rolling and twisting torques, and the
+    twisting torque of a body is T - D[6:9] - D[9:12] (:func:`_body_powers`).
+    With the ledger off D is (N, 0) and is left alone."""
+    C[i] += 1.0
+    for m in range(3):
+        F[i, m] += r[(R_F + m) * sm + k * sk]
+        T[i, m] += r[(R_TI + m) * sm + k * sk]
+    if D.shape[1] == 0:
+        return
+    for m in range(3):
+        D[i, m] += r[(R_DAMP + m) * sm + k * sk]
+        D[i, 3 + m] += r[(R_SLIDE + m) * sm + k * sk]
+        D[i, 6 + m] += r[(R_SLIDE_TI + m) * sm + k * sk]
+        D[i, 9 + m] += r[(R_ROLL + m) * sm + k * sk]
+
+
+@njit(cache=True, inline="always")
+def _add_j(F, T, D, C, j, r, k, sm, sk):
+    """Add the partner j's share of a pair's results (see :func:`_add_i`)."""
+    C[j] += 1.0
+    for m in range(3):
+        F[j, m] -= r[(R_F + m) * sm + k * sk]
+        T[j, m] += r[(R_TJ + m) * sm + k * sk]
+    if D.shape[1] == 0:
+        return
+    for m in range(3):
+        D[j, m] -= r[(R_DAMP + m) * sm + k * sk]
+        D[j, 3 + m] -= r[(R_SLIDE + m) * sm + k * sk]
+        D[j, 6 + m] += r[(R_SLIDE_TJ + m) * sm + k * sk]
+        D[j, 9 + m] -= r[(R_ROLL + m) * sm + k * sk]
+
+
+@njit(cache=True, inline="always")
+def _flush(buf, bi, bj, nb, p, F, T, D, C):
+    """Evaluate the block and add its first nb pairs (bi[k], bj[k]) to both bodies."""
+    _pair_block(buf, p)
+    res = buf[NIN * BLK:]
+    for k in range(nb):
+        _add_i(F, T, D, C, bi[k], res, k, BLK, 1)
+        _add_j(F, T, D, C, bj[k], res, k, BLK, 1)
+
+
+@njit(cache=True, inline="always")
+def _push(buf, bi, bj, nb, x, v, w, S, i, j, lx, ly, p, F, T, D, C):
+    """Gather pair (i, j) into column nb of the block; the new fill: nb + 1 if
+    the bodies overlap, else nb (the column is overwritten next, no branch).
+    A full block is evaluated and added (fill 0)."""
+    t = _gather(buf, nb, x, v, w, S, i, j, lx, ly)
+    bi[nb] = i
+    bj[nb] = j
+    nb += t
+    if nb == BLK:
+        _flush(buf, bi, bj, nb, p, F, T, D, C)
+        return 0
+    return nb
+
+
+@njit(cache=True, inline="always")
+def _pairs_in_blocks(x, v, w, S, pi, pj, k0, k1, lx, ly, p, F, T, D, C, buf, bi, bj):
+    """Add the pairs (pi[k], pj[k]), k0 <= k < k1, that overlap to both bodies.
+
+    Every pair is gathered into the next free column of the block buffer,
+    which only advances when the pair overlaps (no branch: the list holds
+    about 1/4 of pairs in the skin, which are then overwritten); full blocks
+    of BLK overlapping pairs are evaluated in SIMD lanes and added in order."""
+    nb = 0
+    for k in range(k0, k1):
+        nb = _push(buf, bi, bj, nb, x, v, w, S, pi[k], pj[k], lx, ly, p, F, T, D, C)
+    if nb > 0:
+        _flush(buf, bi, bj, nb, p, F, T, D, C)
+
+
+@njit(cache=True, inline="always")
+def _one_side_in_blocks(x, v, w, S, pi, pj, order, q0, q1, j_side, lx, ly, p, F, T, D,
+                        C, buf, bi):
+    """Add one body's share of the cross-range pairs that overlap: pairs
+    k = q (i's share) or k = order[q] (j's share, ``j_side``), q0 <= q < q1,
+    each evaluated as (pi[k], pj[k]) -- the same inputs from either side, so
+    the same results -- BLK at a time, added in order."""
+    nb = 0
+    for q in range(q0, q1):
+        k = order[q] if j_side else q
+        i = pi[k]
+        j = pj[k]
+        t = _gather(buf, nb, x, v, w, S, i, j, lx, ly)
+        bi[nb] = j if j_side else i
+        nb += t
+        if nb == BLK or (q == q1 - 1 and nb > 0):
+            _pair_block(buf, p)
+            res = buf[NIN * BLK:]
+            for kk in range(nb):
+                if j_side:
+                    _add_j(F, T, D, C, bi[kk], res, kk, BLK, 1)
+                else:
+                    _add_i(F, T, D, C, bi[kk], res, kk, BLK, 1)
+            nb = 0
+
+
+@njit(cache=True, inline="always")
+def _zero_body(F, T, D, C, i):
+    """F, T, D and C of body i set to zero."""
+    C[i] = 0.0
+    for m in range(3):
+        F[i, m] = 0.0
+        T[i, m] = 0.0
+    if D.shape[1] != 0:
+        for m in range(N_LEDGER):   # a literal count: the stores are unrolled
+            D[i, m] = 0.0
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def compute_forces(x, v, w, S, lists, lx, ly, p, F, T, D, C):
+    """Forces F, torques T [N, N m], dissipative parts D and contact counts C of
+    all small-small pairs (S: the inertia shares, see :func:`_gather`).
+
+    ``lists`` is :meth:`granmech.engine.neighbors.NeighborList.kernel_lists`.  The
+    listed pairs that overlap are evaluated BLK at a time in SIMD lanes.
+
+    One parallel region over the body ranges: each range zeroes its bodies'
+    F, T, D and C (here rather than in the kick pass after their last use: the
+    kick then only reads them, and their lines are written back once per
+    step instead of twice),
+    adds the pairs inside it to both bodies, then i's share of the
+    cross-range pairs listed in its rows, then j's share of the cross-range
+    pairs whose j it holds (in list order).  A cross-range pair is thus
+    evaluated twice, once by each range, from the same inputs; no range
+    writes to another's bodies, and every body's sum is taken in a fixed
+    order: the result is bit-identical whatever the number of threads.
+    """
+    own_i, own_j, own_start, cross_i, cross_j, cross_i_start, cross_by_j, cross_j_start = lists
+    n = x.shape[0]
+    nchunks = own_start.shape[0] - 1
+    for c in prange(nchunks):
+        lo = c * n // nchunks
+        hi = (c + 1) * n // nchunks
+        for i in range(lo, hi):
+            _zero_body(F, T, D, C, i)
+        buf = np.zeros(NROW * BLK)
+        bi = np.empty(BLK, np.int32)
+        bj = np.empty(BLK, np.int32)
+        _pairs_in_blocks(x, v, w, S, own_i, own_j, own_start[c], own_start[c + 1],
+                         lx, ly, p, F, T, D, C, buf, bi, bj)
+        _one_side_in_blocks(x, v, w, S, cross_i, cross_j, cross_by_j, cross_i_start[c],
+                            cross_i_start[c + 1], False, lx, ly, p, F, T, D, C, buf, bi)
+        _one_side_in_blocks(x, v, w, S, cross_i, cross_j, cross_by_j, cross_j_start[c],
+                            cross_j_start[c + 1], True, lx, ly, p, F, T, D, C, buf, bi)
+
+
+@njit(cache=True, error_model="numpy")
+def add_large_forces(x, v, w, S, large_ids, large_start, large_index, lx, ly, p, F, T, D, C):
+    """Add the pairs of the large bodies (serial, fixed order)."""
+    buf = np.zeros(NROW * BLK)
+    bi = np.empty(BLK, np.int32)
+    bj = np.empty(BLK, np.int32)
+    nb = 0
+    for b in range(large_ids.shape[0]):
+        i = large_ids[b]
+        for q in range(large_start[b], large_start[b + 1]):
+            nb = _push(buf, bi, bj, nb, x, v, w, S, i, large_index[q], lx, ly, p, F, T, D, C)
+    if nb > 0:
+        _flush(buf, bi, bj, nb, p, F, T, D, C)
