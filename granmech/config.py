@@ -183,7 +183,8 @@ class ImpactConfig:
             raise ParameterError(
                 f"material gamma = {self.material['gamma']:g} J/m^2 differs from the target's "
                 f"{target_material.gamma:g} J/m^2: a target is built for one gamma (its contacts sit "
-                f"at that gamma's delta_equ); build a target with --gamma instead")
+                f"at that gamma's delta_equ); build a target for that gamma instead "
+                f"(build_target with Material(gamma=...), CLI granmech target --gamma)")
         if "radius" in self.material and self.material["radius"] != target_material.radius:
             raise ParameterError("material radius must equal the target's grain radius (m)")
         return target_material.replace(**self.material) if self.material else target_material

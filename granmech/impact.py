@@ -183,7 +183,7 @@ class ImpactRun:
             res["bottom_warning"] = True
             warnings.warn(f"the projectile tip is within {cfg.bottom_warning_R:g} R of the target's "
                           f"bottom at t = {t:.3g} s: the result feels the bottom; use a deeper target "
-                          f"(granmech target --height)", stacklevel=2)
+                          f"(build_target(..., height_R=...), CLI granmech target --height)", stacklevel=2)
 
     def _done(self) -> str | None:
         res, t = self.result, self.state.time

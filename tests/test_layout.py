@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -112,3 +113,20 @@ def test_help_lists_the_public_names():
             assert getattr(granmech, name) is not None
             assert f"\n{name} " in granmech.__doc__, f"{name} has no line in granmech's docstring"
     assert "Impact" in text and "build_target" in text
+
+
+def test_the_model_is_cited_from_the_projects_own_docs():
+    """Every reference to the model points into docs/ (docs/model.md and the others)."""
+    repo = ROOT.parent
+    files = [*ROOT.rglob("*.py"), *(repo / "tests").rglob("*.py"), *(repo / "docs").rglob("*.md"),
+             repo / "README.md", repo / "ARCHITECTURE.md"]
+    word = "SP" + "EC"            # not spelled out, so that this file passes its own test
+    hits = [f"{p.relative_to(repo)}:{i}" for p in files if "__pycache__" not in p.parts
+            for i, line in enumerate(p.read_text().splitlines(), 1) if word in line]
+    assert not hits, hits
+    model = (repo / "docs" / "model.md").read_text()
+    cited = {m for p in files if "__pycache__" not in p.parts
+             for m in re.findall(r"docs/model\.md §(\d+(?:\.\d+)?)", p.read_text())}
+    assert cited, "nothing cites docs/model.md"
+    for section in sorted(cited):
+        assert re.search(rf"^#+ {re.escape(section)}[. ]", model, re.M), f"docs/model.md has no §{section}"

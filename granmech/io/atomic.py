@@ -37,8 +37,8 @@ def _check_target_path(path: Path, overwrite: bool) -> None:
     if not path.parent.is_dir():
         raise FileNotFoundError(f"cannot write '{path}': directory '{path.parent}' does not exist")
     if path.exists() and not overwrite:
-        raise FileExistsError(f"output file '{path}' already exists; pass --overwrite "
-                              f"(overwrite=True) to replace it")
+        raise FileExistsError(f"output file '{path}' already exists; pass overwrite=True "
+                              f"(CLI --overwrite) to replace it")
 
 
 @contextlib.contextmanager
@@ -79,12 +79,12 @@ def atomic_output(path: str | os.PathLike, overwrite: bool = False) -> Iterator[
             try:
                 os.link(tmp, path)  # fails if path appeared meanwhile
             except FileExistsError:
-                raise FileExistsError(f"output file '{path}' already exists; pass --overwrite "
-                                      f"(overwrite=True) to replace it") from None
+                raise FileExistsError(f"output file '{path}' already exists; pass overwrite=True "
+                                      f"(CLI --overwrite) to replace it") from None
             except OSError:  # file system without hard links
                 if path.exists():
-                    raise FileExistsError(f"output file '{path}' already exists; pass --overwrite "
-                                          f"(overwrite=True) to replace it") from None
+                    raise FileExistsError(f"output file '{path}' already exists; pass overwrite=True "
+                                          f"(CLI --overwrite) to replace it") from None
                 os.replace(tmp, path)
             else:
                 os.unlink(tmp)

@@ -12,7 +12,7 @@ directory), :mod:`.table` (results rows and table), :mod:`.tasks` (one point),
 
 from .executors import EXECUTORS, available_cores, check_executor, local_cluster_size
 from .keys import KEY_LENGTH, KEY_VERSION, canonical_json, run_config, run_key, target_config, target_key
-from .params import IMPACT_PARAMS, KNOWN_PARAMS, SPECIAL, TARGET_DEFAULTS, TARGET_PARAMS, TARGET_UNITS
+from .params import IMPACT_PARAMS, KNOWN_PARAMS, SWEEP_PARAMS, TARGET_DEFAULTS, TARGET_PARAMS, TARGET_UNITS
 from .spec import Block, Point, SweepSpec
 from .store import load_record, run_dir, target_path
 from .sweep import run_sweep
@@ -20,7 +20,7 @@ from .table import record_row, results_table, write_results
 from .tasks import ensure_target, run_point
 
 __all__ = [
-    "KEY_VERSION", "KEY_LENGTH", "TARGET_PARAMS", "TARGET_DEFAULTS", "TARGET_UNITS", "IMPACT_PARAMS", "SPECIAL",
+    "KEY_VERSION", "KEY_LENGTH", "TARGET_PARAMS", "TARGET_DEFAULTS", "TARGET_UNITS", "IMPACT_PARAMS", "SWEEP_PARAMS",
     "KNOWN_PARAMS", "EXECUTORS", "Block", "SweepSpec", "Point", "canonical_json", "target_config", "run_config",
     "target_key", "run_key", "target_path", "run_dir", "ensure_target", "run_point", "load_record",
     "record_row", "run_sweep", "write_results", "results_table", "local_cluster_size", "available_cores",

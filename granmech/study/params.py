@@ -30,8 +30,8 @@ TARGET_PARAMS = tuple(TARGET_DEFAULTS)
 #: Impact parameters: the fields of ImpactConfig (``material`` only in [fixed]).
 IMPACT_PARAMS = tuple(f.name for f in dataclasses.fields(ImpactConfig))
 #: Sweep-level keywords of a grid block.
-SPECIAL = ("repeat",)
-KNOWN_PARAMS = TARGET_PARAMS + IMPACT_PARAMS + SPECIAL
+SWEEP_PARAMS = ("repeat",)
+KNOWN_PARAMS = TARGET_PARAMS + IMPACT_PARAMS + SWEEP_PARAMS
 
 
 def known_list() -> str:
