@@ -70,7 +70,8 @@ KEYS = {
 
 @dataclass
 class ImpactConfig:
-    """All parameters of an impact run (units in :data:`KEYS`)."""
+    """All parameters of an impact run, validated on construction (a bad value: ParameterError
+    with its unit); from keywords, :meth:`from_dict` or :meth:`from_toml`."""
 
     v: float = 5.0
     offset_R: tuple = (0.0, 0.0)
@@ -188,3 +189,14 @@ class ImpactConfig:
         if "radius" in self.material and self.material["radius"] != target_material.radius:
             raise ParameterError("material radius must equal the target's grain radius (m)")
         return target_material.replace(**self.material) if self.material else target_material
+
+
+def _field_table() -> str:
+    defaults = {f.name: f.default for f in dataclasses.fields(ImpactConfig)
+                if f.default is not dataclasses.MISSING}
+    rows = [f"    {k} [{unit}] = {defaults[k]!r}: {text}" for k, (unit, text) in KEYS.items()]
+    rows.append("    material = {}: overrides of the target's material (Material fields and crossover rates)")
+    return "\n".join(rows)
+
+
+ImpactConfig.__doc__ = (ImpactConfig.__doc__ or "") + "\n\n    Fields [unit] = default: meaning\n\n" + _field_table() + "\n"

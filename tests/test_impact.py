@@ -626,3 +626,32 @@ def test_failure_while_writing_keeps_previous_file(target_file, tmp_path, monkey
         assert int(f["checkpoint"].attrs["step"]) == 200
         assert len(f["frames"]) == 1
 
+
+
+def test_version_1_files_load_or_are_refused_naming_the_version(target_file, tmp_path):
+    """Files of layout version 1: targets load, impact runs are analysed, and their
+    checkpoints (without z_bottom) are refused by resume with a message naming the version."""
+    t1 = tmp_path / "t1.h5"
+    t1.write_bytes(target_file.read_bytes())
+    with h5py.File(t1, "r+") as f:
+        f.attrs["format_version"] = np.int64(1)
+    st, _, _, _ = gio.load_target(t1)
+    assert st.n == gio.load_target(target_file)[0].n
+    out = tmp_path / "run.h5"
+    run = setup_impact(target_file, _small_config(), out)
+    run.run(kill_after_steps=200)
+    with h5py.File(out, "r+") as f:
+        f.attrs["format_version"] = np.int64(1)
+        del f["checkpoint"].attrs["z_bottom"]
+        result = gio.read_dict_attrs(f["result"])
+        del result["cpu_s"], f["result"]
+        gio.write_dict_attrs(f.create_group("result"), result)
+    with pytest.raises(gio.FormatError, match="version 1"):
+        ImpactRun.resume(out)
+    from granmech.analysis.runfile import analyze_run
+
+    assert analyze_run(out)["n_grains"] > 0
+    with h5py.File(out, "r+") as f:
+        f.attrs["format_version"] = np.int64(gio.FORMAT_VERSION + 1)
+    with pytest.raises(gio.FormatError, match=f"version {gio.FORMAT_VERSION + 1}"):
+        analyze_run(out)
