@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 from friction_summary import add_dissipation_shares     # examples/friction_summary.py, beside this file
-from granmech.analysis.runfile import analyze_run
+import granmech as gm
 
 #: (row label, analysis key or keys joined by " / ", scale to the label's unit; None: text)
 KEYS = [
@@ -46,7 +46,7 @@ KEYS = [
 
 def load(path: str) -> dict:
     p = Path(path)
-    return add_dissipation_shares(json.loads(p.read_text()) if p.suffix == ".json" else analyze_run(p))
+    return add_dissipation_shares(json.loads(p.read_text()) if p.suffix == ".json" else gm.analyze(p).to_dict())
 
 
 def fmt(v, scale) -> str:

@@ -51,8 +51,9 @@ def kernel_times(sim: Simulation, reps: int = 20, groups: int = 5) -> dict:
     as if it had not been timed."""
     from .engine.kick import kick
 
-    s, nl, b = sim.state, sim.nlist, sim.state.box
-    saved = [a.copy() for a in (sim.F, sim.T, sim.D, sim.C, sim.S, sim.work, sim._acc, sim._dmax, sim._bad)]
+    s, nl, ws = sim.state, sim.nlist, sim.workspace
+    kept = (sim.F, sim.T, sim.D, sim.C, sim.S, ws.work, ws.acc, ws.dmax, ws.bad)
+    saved = [a.copy() for a in kept]
     x_ref = nl.x_ref.copy()
     half_skin = nl.half_skin.copy()
     x_large = None if nl.x_large_build is None else nl.x_large_build.copy()
@@ -69,11 +70,11 @@ def kernel_times(sim: Simulation, reps: int = 20, groups: int = 5) -> dict:
         return float(np.median(out))
 
     t_force = med(sim.compute_forces, reps)
-    t_kick = med(lambda: kick(s.x, s.v, s.omega, sim.F, sim.T, sim.D, sim.C, sim.S, sim.inv_m, sim.inv_I, 0.0,
-                               sim.gravity * 0.0, b.lx, b.ly, s.image, nl.x_ref, nl.lim2, nl.small, sim._dmax,
-                               sim._bad, sim._acc, True), reps)
+    bodies, step, _ = sim.bundles()
+    still = step._replace(dt=0.0, gz=0.0)
+    t_kick = med(lambda: kick(bodies, still, nl.x_ref, nl.lim2, ws, True), reps)
     t_build = med(lambda: nl.build(s.x, s.radius, half_skin), max(1, reps // 10))
-    for a, v in zip((sim.F, sim.T, sim.D, sim.C, sim.S, sim.work, sim._acc, sim._dmax, sim._bad), saved):
+    for a, v in zip(kept, saved):
         a[...] = v
     nl.replay(x_ref, x_large, s.radius, builds, large_builds, half_skin)
     return {"forces": t_force, "kick": t_kick, "list_build": t_build}

@@ -76,6 +76,16 @@ def test_impact_from_target_equals_impact_from_file(small_target, tmp_path):
     for name in ("x", "v", "omega"):
         assert np.array_equal(getattr(a.state, name), getattr(b.state, name)), name
     assert a.result["steps"] == b.result["steps"] > 0
+    # examples/compare_runs.py puts them side by side: the same numbers in both columns
+    sys.path.insert(0, str(REPO / "examples"))
+    try:
+        ns = runpy.run_path(str(REPO / "examples" / "compare_runs.py"), run_name="example")
+    finally:
+        sys.path.remove(str(REPO / "examples"))
+    text = ns["table"](["a", "b"], [ns["load"](str(a.out)), ns["load"](str(b.out))])
+    row = next(line for line in text.splitlines() if line.startswith("| ejecta"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == cells[2], row
 
 
 def test_impact_options_and_errors(small_target, tmp_path):
@@ -141,10 +151,16 @@ def test_example_impact(monkeypatch, tmp_path, capsys):
     assert "penetration_depth_R" in capsys.readouterr().out
 
 
-def test_example_small_sweep(monkeypatch, tmp_path):
+def test_example_small_sweep(monkeypatch, tmp_path, capsys):
     table = run_example("small_sweep.py", ["--side", "12", "--t-max", "2e-7", "-o", "sw"], monkeypatch, tmp_path)
     assert len(table) == 4 and set(table["status"]) == {"ran"}
     assert (tmp_path / "sw" / "results.csv").exists()
+    # examples/friction_summary.py reads any sweep directory
+    monkeypatch.syspath_prepend(str(REPO / "examples"))
+    ns = runpy.run_path(str(REPO / "examples" / "friction_summary.py"), run_name="example")
+    assert ns["main"]([str(tmp_path / "sw")]) == 0
+    out = capsys.readouterr().out
+    assert "4 runs" in out and "dissipation split" in out
 
 
 def test_example_grain_on_target(monkeypatch, tmp_path, capsys):

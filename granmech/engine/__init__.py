@@ -1,7 +1,9 @@
 """The engine: velocity Verlet for translation and rotation of spheres of any radius,
-on neighbour lists, with the energy ledger (docs/model.md §2.6, ARCHITECTURE.md).
+on neighbour lists, with the energy ledger (docs/model.md §2.6, ARCHITECTURE.md;
+custom experiments: docs/engine.md).
 
 ==========================  ================================================
+:mod:`.bundles`             the named bundles the compiled kernels take
 :mod:`.neighbors`           cell grid, half Verlet lists in body ranges, per-body skins
 :mod:`.forces`              the force loop (pair law in SIMD lanes)
 :mod:`.kick`                kicks, drift, booked power per channel, :func:`advance`

@@ -18,8 +18,9 @@ def _pot(x, radius, i, j, lx, ly, p):
 
 
 @njit(cache=True, error_model="numpy")
-def potential_energy(x, radius, lists, large_ids, large_start, large_index, lx, ly, p, out):
+def potential_energy(x, radius, lists, large, lx, ly, p, out):
     """Elastic and adhesive energy of all contacts [J] into out (2,)."""
+    large_ids, large_start, large_index = large.ids, large.start, large.index
     own_i, own_j, own_start, cross_i, cross_j, cross_i_start = lists[:6]
     el = 0.0
     ad = 0.0
@@ -41,8 +42,9 @@ def potential_energy(x, radius, lists, large_ids, large_start, large_index, lx, 
 
 
 @njit(cache=True, error_model="numpy")
-def contact_counts(x, radius, lists, large_ids, large_start, large_index, lx, ly, out):
+def contact_counts(x, radius, lists, large, lx, ly, out):
     """Number of overlapping partners of every body into out (N,) int."""
+    large_ids, large_start, large_index = large.ids, large.start, large.index
     own_i, own_j, own_start, cross_i, cross_j, cross_i_start = lists[:6]
     out[:] = 0
     for k in range(own_start[-1]):

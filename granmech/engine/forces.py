@@ -239,9 +239,11 @@ def _zero_body(F, T, D, C, i):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def compute_forces(x, v, w, S, lists, lx, ly, p, F, T, D, C):
+def compute_forces(bodies, lists, lx, ly, p):
     """Forces F, torques T [N, N m], dissipative parts D and contact counts C of
-    all small-small pairs (S: the inertia shares, see :func:`_gather`).
+    all small-small pairs into the arrays of ``bodies`` (a
+    :data:`~granmech.engine.bundles.Bodies`; S: the inertia shares, see
+    :func:`_gather`), for the box lengths lx, ly [m] and the kernel parameters p.
 
     ``lists`` is :meth:`granmech.engine.neighbors.NeighborList.kernel_lists`.  The
     listed pairs that overlap are evaluated BLK at a time in SIMD lanes.
@@ -257,6 +259,7 @@ def compute_forces(x, v, w, S, lists, lx, ly, p, F, T, D, C):
     writes to another's bodies, and every body's sum is taken in a fixed
     order: the result is bit-identical whatever the number of threads.
     """
+    x, v, w, F, T, D, C, S = bodies.x, bodies.v, bodies.w, bodies.F, bodies.T, bodies.D, bodies.C, bodies.S
     own_i, own_j, own_start, cross_i, cross_j, cross_i_start, cross_by_j, cross_j_start = lists
     n = x.shape[0]
     nchunks = own_start.shape[0] - 1
@@ -277,8 +280,11 @@ def compute_forces(x, v, w, S, lists, lx, ly, p, F, T, D, C):
 
 
 @njit(cache=True, error_model="numpy")
-def add_large_forces(x, v, w, S, large_ids, large_start, large_index, lx, ly, p, F, T, D, C):
-    """Add the pairs of the large bodies (serial, fixed order)."""
+def add_large_forces(bodies, large, lx, ly, p):
+    """Add the pairs of the large bodies (``large``: a
+    :data:`~granmech.engine.bundles.LargeLists`; serial, fixed order)."""
+    x, v, w, F, T, D, C, S = bodies.x, bodies.v, bodies.w, bodies.F, bodies.T, bodies.D, bodies.C, bodies.S
+    large_ids, large_start, large_index = large.ids, large.start, large.index
     buf = np.zeros(NROW * BLK)
     bi = np.empty(BLK, np.int32)
     bj = np.empty(BLK, np.int32)

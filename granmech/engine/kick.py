@@ -140,8 +140,7 @@ def _body_powers(D, T, i, v0, v1, v2, w0, w1, w2):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def kick(x, v, w, F, T, D, C, S, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, small, dmax,
-          bad, acc, then_drift):
+def kick(bodies, step, x_ref, lim2, ws, then_drift):
     """Second half kick; the power of every dissipation channel at the new
     velocities; the inertia shares S of the next force evaluation from the
     contact counts C (:func:`_inertia_shares`); with ``then_drift`` also the
@@ -153,9 +152,12 @@ def kick(x, v, w, F, T, D, C, S, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim
     dt F_{n+1} . v_{n+1}: evaluating the dissipative forces with the full-step
     velocities v_{n+1} makes the ledger consistent with the integrator (the
     half-step velocities would leave an error of order eta dt / m).
-    Per chunk: a non-finite flag in ``bad``, the four powers in ``acc`` [W] and
-    (with ``then_drift``) the displacement maxima in ``dmax`` (see
-    :func:`_kick_drift`)."""
+    Per chunk, into the workspace ``ws``: a non-finite flag in ``bad``, the four
+    powers in ``acc`` [W] and (with ``then_drift``) the displacement maxima in
+    ``dmax`` (see :func:`_kick_drift`)."""
+    x, v, w, F, T, D, C, S, inv_m, inv_I, small, image = bodies
+    dt, gz, lx, ly = step.dt, step.gz, step.lx, step.ly
+    acc, dmax, bad = ws.acc, ws.dmax, ws.bad
     n = v.shape[0]
     nchunks = bad.shape[0]
     h = 0.5 * dt
@@ -274,17 +276,16 @@ def _large_displacement(x, large_ids, large_x_ref, lx, ly):
 
 
 @njit(cache=True, error_model="numpy")
-def force_kick(x, v, w, F, T, D, C, S, inv_m, inv_I, dt, gz, lx, ly, p, lists,
-                large_ids, large_start, large_index, work, acc, bad, image, x_ref, lim2, small,
-                dmax, then_drift):
+def force_kick(bodies, step, p, lists, x_ref, lim2, large, ws, then_drift):
     """Second half of a step: forces at the new positions, half kick, work per
-    channel; with ``then_drift`` also the next step's kick and drift.
+    channel; with ``then_drift`` also the next step's kick and drift (the
+    arguments as for :func:`advance`).
 
     Returns True when a velocity became non-finite."""
-    compute_forces(x, v, w, S, lists, lx, ly, p, F, T, D, C)
-    add_large_forces(x, v, w, S, large_ids, large_start, large_index, lx, ly, p, F, T, D, C)
-    kick(x, v, w, F, T, D, C, S, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, small, dmax,
-          bad, acc, then_drift)
+    compute_forces(bodies, lists, step.lx, step.ly, p)
+    add_large_forces(bodies, large, step.lx, step.ly, p)
+    kick(bodies, step, x_ref, lim2, ws, then_drift)
+    work, acc, bad, dt = ws.work, ws.acc, ws.bad, step.dt
     for k in range(work.shape[0]):
         tot = 0.0
         for c in range(acc.shape[0]):
@@ -328,7 +329,8 @@ def advance(nsteps, bodies, step, p, lists, x_ref, lim2, large, ws):
     * REBUILD / REBUILD_LARGE: after ``steps_done`` full steps, the next step's
       kick and drift have been made and moved a small body k more than its half
       skin sqrt(lim2[k]) from its list position (or a large body out of its list's reach); the
-      caller rebuilds the list and completes the step with :func:`complete_step`.
+      caller rebuilds the list and completes the step with :func:`force_kick`
+      (``then_drift`` False).
       Forces are therefore never evaluated on a stale list;
     * NONFINITE: a velocity became NaN or infinite.
 
@@ -337,32 +339,17 @@ def advance(nsteps, bodies, step, p, lists, x_ref, lim2, large, ws):
     """
     x, v, w, F, T, D, C, S, inv_m, inv_I, small, image = bodies
     dt, gz, lx, ly, skin_large, d_small_at_large_build = step
-    large_ids, large_start, large_index, large_x_ref = large
-    work, acc, dmax, bad = ws
+    dmax = ws.dmax
     if nsteps <= 0:
         return 0, DONE
     _kick_drift(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, small, dmax)
     for s in range(nsteps):
-        status = _must_rebuild(x, dmax, large_ids, large_x_ref, lx, ly, skin_large,
+        status = _must_rebuild(x, dmax, large.ids, large.x_ref, lx, ly, skin_large,
                                d_small_at_large_build)
         if status != DONE:
             return s, status
         last = s == nsteps - 1
-        if force_kick(x, v, w, F, T, D, C, S, inv_m, inv_I, dt, gz, lx, ly, p, lists,
-                       large_ids, large_start, large_index, work, acc, bad, image, x_ref, lim2,
-                       small, dmax, not last):
+        if force_kick(bodies, step, p, lists, x_ref, lim2, large, ws, not last):
             return s + 1, NONFINITE
     return nsteps, DONE
 
-
-@njit(cache=True, error_model="numpy")
-def complete_step(bodies, step, p, lists, x_ref, lim2, large, ws):
-    """The second half of a step after a list rebuild (:func:`force_kick` without the
-    next drift); True when a velocity became non-finite."""
-    x, v, w, F, T, D, C, S, inv_m, inv_I, small, image = bodies
-    dt, gz, lx, ly, skin_large, d_small_at_large_build = step
-    large_ids, large_start, large_index, large_x_ref = large
-    work, acc, dmax, bad = ws
-    return force_kick(x, v, w, F, T, D, C, S, inv_m, inv_I, dt, gz, lx, ly, p, lists,
-                      large_ids, large_start, large_index, work, acc, bad, image, x_ref, lim2, small,
-                      dmax, False)

@@ -19,7 +19,7 @@ from ..timestep import V_MAX_DEFAULT, check_timestep, default_timestep
 from .energy import contact_counts, potential_energy
 from .forces import N_LEDGER, add_large_forces, compute_forces
 from .bundles import Bodies, LargeLists, Step, Workspace
-from .kick import DONE, NCHUNKS, NONFINITE, REBUILD, REBUILD_LARGE, advance, complete_step, half_interval_powers
+from .kick import DONE, NCHUNKS, NONFINITE, REBUILD, REBUILD_LARGE, advance, force_kick, half_interval_powers
 from .neighbors import NeighborList
 
 #: reorder the bodies in cell order at every SORT_EVERY-th list build
@@ -129,9 +129,10 @@ class Simulation:
         #: in the friction update
         self.C = np.zeros(state.n)
         self.S = np.zeros((state.n, 3))
-        self._acc = np.zeros((NCHUNKS, N_CHANNELS))
-        self._dmax = np.zeros((NCHUNKS, 2))
-        self._bad = np.zeros(NCHUNKS, np.int64)
+        #: what the kernels accumulate: the work per channel (self.work), per-chunk
+        #: powers, displacement maxima and non-finite flags
+        self.workspace = Workspace(self.work, np.zeros((NCHUNKS, N_CHANNELS)), np.zeros((NCHUNKS, 2)),
+                                   np.zeros(NCHUNKS, np.int64))
         self._d_small_at_large_build = 0.0
         self.e0 = None
         if _initialise:
@@ -229,20 +230,19 @@ class Simulation:
 
     def compute_forces(self) -> None:
         """Forces and torques at the current state (no time advance)."""
-        s, nl, b = self.state, self.nlist, self.state.box
-        compute_forces(s.x, s.v, s.omega, self.S, nl.kernel_lists(), b.lx, b.ly,
-                       self.params, self.F, self.T, self.D, self.C)
-        add_large_forces(s.x, s.v, s.omega, self.S, nl.large_ids, nl.large_start,
-                         nl.large_index, b.lx, b.ly, self.params, self.F, self.T, self.D, self.C)
+        bodies, step, large = self.bundles()
+        compute_forces(bodies, self.nlist.kernel_lists(), step.lx, step.ly, self.params)
+        add_large_forces(bodies, large, step.lx, step.ly, self.params)
 
     # ------------------------------------------------------------------ stepping
-    def _bundles(self) -> tuple[Bodies, Step, LargeLists]:
-        """The kernels' bundles of the current arrays (rebuilt each time: bodies are
-        reordered and lists replaced between calls)."""
+    def bundles(self) -> tuple[Bodies, Step, LargeLists]:
+        """The compiled kernels' bundles of the current arrays (:mod:`granmech.engine.bundles`;
+        make them anew after a run: bodies are reordered and lists replaced)."""
         s, nl = self.state, self.nlist
         bodies = Bodies(s.x, s.v, s.omega, self.F, self.T, self.D, self.C, self.S, self.inv_m, self.inv_I,
                         nl.small, s.image)
-        step = Step(self.dt, self.gravity, s.box.lx, s.box.ly, self.skin_large, self._d_small_at_large_build)
+        step = Step(float(self.dt), float(self.gravity), float(s.box.lx), float(s.box.ly), float(self.skin_large),
+                    float(self._d_small_at_large_build))
         large = LargeLists(nl.large_ids, nl.large_start, nl.large_index,
                            getattr(nl, "large_x_ref", _NO_LARGE))
         return bodies, step, large
@@ -256,9 +256,9 @@ class Simulation:
         rebuilt_before = False      # the last stop was a small-list rebuild
         full_before = False         # ... which gave every body the full skin
         clock = time.perf_counter
-        ws = Workspace(self.work, self._acc, self._dmax, self._bad)
+        ws = self.workspace
         while left > 0:
-            bodies, step, large = self._bundles()
+            bodies, step, large = self.bundles()
             t0 = clock()
             done, status = advance(left, bodies, step, self.params, nl.kernel_lists(), nl.x_ref, nl.lim2,
                                    large, ws)
@@ -282,8 +282,9 @@ class Simulation:
                     self._rebuild_large()
                 t2 = clock()
                 self.seconds["lists"] += t2 - t1
-                bodies, step, large = self._bundles()
-                bad = complete_step(bodies, step, self.params, nl.kernel_lists(), nl.x_ref, nl.lim2, large, ws)
+                bodies, step, large = self.bundles()
+                bad = force_kick(bodies, step, self.params, nl.kernel_lists(), nl.x_ref, nl.lim2, large, ws,
+                                 False)
                 self.seconds["stepping"] += clock() - t2
                 done += 1
                 status = NONFINITE if bad else DONE
@@ -298,10 +299,9 @@ class Simulation:
     # ------------------------------------------------------------------- energy
     def potential_energy(self) -> tuple[float, float]:
         """Elastic (Hertz) and adhesive (DMT surface) energy of all contacts [J]."""
-        s, nl, b = self.state, self.nlist, self.state.box
+        s, (_, step, large) = self.state, self.bundles()
         out = np.zeros(2)
-        potential_energy(s.x, s.radius, nl.kernel_lists(), nl.large_ids, nl.large_start,
-                         nl.large_index, b.lx, b.ly, self.params, out)
+        potential_energy(s.x, s.radius, self.nlist.kernel_lists(), large, step.lx, step.ly, self.params, out)
         return float(out[0]), float(out[1])
 
     def _ahead(self) -> np.ndarray:
@@ -309,7 +309,7 @@ class Simulation:
         if not self.ledger:
             return np.zeros(N_CHANNELS)
         s = self.state
-        acc = np.zeros_like(self._acc)
+        acc = np.zeros_like(self.workspace.acc)
         half_interval_powers(s.v, s.omega, self.F, self.T, self.D, self.inv_m, self.inv_I,
                               self.dt, self.gravity, acc)
         return 0.5 * self.dt * acc.sum(axis=0)
@@ -341,10 +341,9 @@ class Simulation:
 
     def contact_counts(self) -> np.ndarray:
         """Number of contacts (overlaps) of every body."""
-        s, nl, b = self.state, self.nlist, self.state.box
+        s, (_, step, large) = self.state, self.bundles()
         out = np.zeros(s.n, np.int64)
-        contact_counts(s.x, s.radius, nl.kernel_lists(), nl.large_ids, nl.large_start,
-                       nl.large_index, b.lx, b.ly, out)
+        contact_counts(s.x, s.radius, self.nlist.kernel_lists(), large, step.lx, step.ly, out)
         return out
 
     def check_energy(self, scale: float, tolerance: float = 0.1) -> dict:
