@@ -83,13 +83,14 @@ from scipy.ndimage import generate_binary_structure, label
 from ..material import ParameterError
 from ._base import Analysis, fraction, positive, result
 from ._geometry import Frame, minimum_image
+from .cavity import CAVITY_KEYS, open_cavity
 from .compaction import relative_local_compaction
 from .figures import COMPACTION_CMAP, new_figure
 from .grid import AxisGrid
 
 REFERENCES = ("initial", "farfield")
 _KEYS = ("crater_diameter_R", "crater_depth_R", "crater_aspect_ratio", "crater_volume_R3",
-         "crater_truncated", "crater_diameter_top_layer_R", "crater_diameter_slope")
+         "crater_truncated", "crater_diameter_top_layer_R", "crater_diameter_slope") + CAVITY_KEYS
 #: Cells whose reference filling factor is below this fraction of the bulk one are "no target".
 REFERENCE_FLOOR = 0.05
 
@@ -247,7 +248,12 @@ class Crater(Analysis):
         # depth on the axis
         near = rho <= max(self.axis_radius_R * R, 0.5 * h) + 1e-12 * R
         col = mask[near]  # (n_near, nz)
+        k_first = below_cap[0]
+        cavity = dict(emptied=emptied & (zc < self.z_surface)[None, None, :], fill=f * ratio, k_first=k_first,
+                      top_depth=self.z_surface - (zc[k_first] + 0.5 * grid.hz), hz=grid.hz, cell_area=cell_area,
+                      rho=rho, seeds=seed_cells, R=R)
         if not np.any(col):
+            self._cavity(cavity, None)
             self._set("crater_diameter_R", diam / R)
             self._unset(("crater_depth_R", "crater_aspect_ratio"),
                         f"the crater does not reach the axis (within {self.axis_radius_R:g} R) below the top layer")
@@ -265,6 +271,7 @@ class Crater(Analysis):
             w = np.where(np.isfinite(w), w, 0.5)
             bottom = float(zc[k_deep] - grid.hz * np.mean(w))
         depth = self.z_surface - bottom
+        self._cavity(cavity, depth / R)
         self._set("crater_diameter_R", diam / R)
         self._set("crater_depth_R", depth / R)
         self._set("crater_aspect_ratio", depth / diam if diam > 0 else None, "zero diameter")
@@ -273,7 +280,31 @@ class Crater(Analysis):
         self._set("crater_truncated", touches)
         return self
 
+    def _cavity(self, args: dict, depth_R: float | None) -> None:
+        values, reasons, open_depth = open_cavity(**args, depth_R=depth_R)
+        for k, v in values.items():
+            self._set(k, v, reasons.get(k))
+        self._set("open_depth", open_depth, scalar=False)
+
     # -- figure ----------------------------------------------------------------------------------
+    def _draw_opening(self, ax) -> None:
+        """The open cavity's openings at 2 R and 5 R depth and its fitted wall (docs/analysis.md §2b)."""
+        for depth, key in ((2.0, "crater_opening_2R_diameter_R"), (5.0, "crater_opening_5R_diameter_R")):
+            d = self._get(key)
+            if d:
+                ax.plot([-d / 2, d / 2], [-depth, -depth], color="tab:purple", lw=1.5,
+                        label=f"opening at {depth:g} R: {d:.3g} R")
+        d0, half = self._get("crater_opening_diameter_R"), self._get("crater_cone_half_angle_deg")
+        if d0 and half is not None:
+            reach = 10.0
+            dx = reach * math.tan(math.radians(half))
+            for sign in (-1.0, 1.0):
+                ax.plot([sign * d0 / 2, sign * (d0 / 2 - dx)], [0.0, -reach], color="tab:purple", lw=1.0,
+                        ls="-.", label=f"wall fit: {d0:.3g} R at the surface, {half:.3g}°" if sign > 0 else None)
+        if any(h.get_label() and not h.get_label().startswith("_") for h in ax.get_lines()):
+            ax.legend(loc="lower right", fontsize="small")
+
+
     def figure(self, slab_R: float = 4.0, count_radius_R: float = 5.0, vmin: float = -0.1, vmax: float = 0.1):
         """Cross-section through the impact axis coloured by relative local compaction (docs/model.md §5.3)."""
         self._get_check()
@@ -310,6 +341,7 @@ class Crater(Analysis):
             ax.contour(X, Z, mask[:, iy, :].T.astype(float), levels=[0.5], colors="k", linewidths=1.0,
                        linestyles="--")
         ax.axhline(0.0, color="k", lw=0.7, ls=":")
+        self._draw_opening(ax)
         if len(sel):
             ax.set_xlim(px.min() - 1, px.max() + 1)
             zlo = pz.min() - 1

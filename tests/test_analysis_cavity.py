@@ -1,0 +1,114 @@
+"""The open cavity of a crater against the sagged surface (granmech.analysis.cavity), on
+holes carved into synthetic random packings where the truth is known."""
+
+import math
+
+import numpy as np
+import pytest
+
+from granmech.analysis import Crater
+from granmech.analysis.cavity import open_depth_layers, region_holding
+from granmech.analysis.synthetic import carve, random_packing
+
+R = 1.0
+L = 61.0
+ZS = 36.0
+AXIS = (L / 2 + 0.3, L / 2 + 0.3)
+
+
+@pytest.fixture(scope="module")
+def packing():
+    return random_packing(L, L, ZS, 0.3, R, seed=3)
+
+
+def frame(x, keep):
+    ids = np.arange(1, len(x) + 1)
+    return {"x": x[keep], "radius": np.full(int(keep.sum()), R), "types": np.ones(int(keep.sum()), int),
+            "ids": ids[keep]}
+
+
+def polar(x):
+    rho = np.hypot(x[:, 0] - AXIS[0], x[:, 1] - AXIS[1])
+    return rho, ZS - x[:, 2]
+
+
+def thinned_lid(x, r_in, r_out, depth, fraction, seed=0):
+    """Centres of the ring r_in < rho < r_out within ``depth`` of the surface, each with probability
+    ``fraction``: the grains a sagged, thinned surface has lost."""
+    rho, dep = polar(x)
+    rng = np.random.default_rng(seed)
+    return (rho > r_in) & (rho < r_out) & (dep < depth) & (rng.random(len(x)) < fraction)
+
+
+def measure(packing, removed):
+    return Crater(R, ZS).compute(frame(packing, ~removed), L, L, AXIS, initial=frame(packing, np.ones(len(packing), bool))).results()
+
+
+def test_open_depth_and_region_on_a_known_grid():
+    emptied = np.zeros((5, 5, 6), bool)
+    emptied[2, 2, 1:6] = True          # a deep column: 5 layers from the top one (index 5) down
+    emptied[1, 2, 4:6] = True          # a shallow neighbour: 2 layers
+    emptied[3, 3, 2:5] = True          # emptied below material: not open
+    n = open_depth_layers(emptied, 5)
+    assert n[2, 2] == 5 and n[1, 2] == 2 and n[3, 3] == 0 and n.sum() == 7
+    seeds = np.zeros((5, 5), bool)
+    seeds[2, 2] = True
+    assert region_holding(n >= 2, seeds).sum() == 2
+    assert region_holding(n >= 3, seeds).sum() == 1
+    assert not region_holding(n >= 6, seeds).any()
+
+
+def test_cone_under_a_thinned_lid(packing):
+    """A cone 24 R wide and 12 R deep (half-angle 45 deg) inside a ring of surface that has lost
+    70 % of its top 2.5 R out to 22 R: the old measure takes the ring for crater, the cavity
+    measures do not, and the depression is the ring."""
+    D, d = 24.0, 12.0
+    cone = carve(packing, AXIS, ZS, "cone", D, d, L, L)
+    lid = thinned_lid(packing, 0.0, 22.0, 2.5, 0.7)
+    r = measure(packing, cone | lid)
+    half = math.degrees(math.atan(D / 2 / d))
+    assert r["crater_diameter_R"] > D + 8          # the measure the issue found wanting
+    assert r["crater_opening_5R_diameter_R"] == pytest.approx(D * (1 - 5 / d), abs=2.0)
+    assert r["crater_opening_diameter_R"] == pytest.approx(D, abs=2.5)
+    assert r["crater_cone_half_angle_deg"] == pytest.approx(half, abs=6.0)
+    assert r["depression_diameter_R"] == pytest.approx(44.0, abs=4.0)
+    assert 0.2 < r["depression_depth_R"] < 1.5
+    assert r["crater_cavity_depth_R"] == pytest.approx(d, abs=2.0)
+    assert r["crater_cavity_volume_R3"] == pytest.approx(math.pi * D**2 / 12 * d, rel=0.3)
+
+
+def test_tube_has_straight_walls(packing):
+    D, d = 12.0, 15.0
+    r = measure(packing, carve(packing, AXIS, ZS, "cylinder", D, d, L, L))
+    for key in ("crater_opening_2R_diameter_R", "crater_opening_5R_diameter_R", "crater_opening_diameter_R"):
+        assert r[key] == pytest.approx(D, abs=1.2), key
+    assert r["crater_cone_half_angle_deg"] < 6.0
+    # the wall columns are open only part of the way down (the smoothing, sigma = 1 R), and the
+    # grains under the carved bottom reach 1 R above it
+    assert r["crater_cavity_volume_R3"] == pytest.approx(math.pi * D**2 / 4 * d, rel=0.25)
+    assert r["depression_depth_R"] is None or r["depression_depth_R"] < 0.6
+
+
+def test_overhanging_rim_counts_only_the_opening(packing):
+    """A chamber 20 R wide from 4 R to 12 R deep under a lid with an 8 R opening: one sees
+    (and measures) the opening, not the chamber."""
+    rho, dep = polar(packing)
+    removed = ((rho < 4.0) & (dep < 4.0)) | ((rho < 10.0) & (dep >= 4.0) & (dep < 12.0))
+    r = measure(packing, removed)
+    assert r["crater_opening_2R_diameter_R"] == pytest.approx(8.0, abs=1.5)
+    assert r["crater_opening_5R_diameter_R"] == pytest.approx(8.0, abs=1.5)
+    assert r["crater_opening_diameter_R"] == pytest.approx(8.0, abs=2.0)
+
+
+def test_bowl(packing):
+    """A spherical bowl 30 R wide and 8 R deep: openings at 2 R and 5 R from the sphere."""
+    D, d = 30.0, 8.0
+    rs = (D**2 / 4 + d**2) / (2 * d)
+    rho, dep = polar(packing)
+    removed = np.hypot(rho, (ZS - d + rs) - packing[:, 2]) < rs
+    r = measure(packing, removed)
+    for depth, key in ((2.0, "crater_opening_2R_diameter_R"), (5.0, "crater_opening_5R_diameter_R")):
+        z = d - depth                              # height of that level above the bowl's bottom
+        width = 2 * math.sqrt(max(rs**2 - (rs - z)**2, 0.0))
+        assert r[key] == pytest.approx(width, abs=2.5), key
+    assert r["crater_cavity_depth_R"] == pytest.approx(d, abs=1.5)
