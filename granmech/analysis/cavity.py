@@ -37,7 +37,7 @@ from scipy.ndimage import label
 #: keys of :func:`open_cavity` (lengths in R, angle in degrees, volume in R^3)
 CAVITY_KEYS = ("crater_opening_diameter_R", "crater_opening_2R_diameter_R", "crater_opening_5R_diameter_R",
                "crater_cone_half_angle_deg", "crater_cavity_volume_R3", "crater_cavity_depth_R",
-               "depression_diameter_R", "depression_depth_R")
+               "depression_diameter_R", "depression_depth_R", "depression_truncated")
 
 
 def open_depth_layers(emptied: np.ndarray, k_first: int) -> np.ndarray:
@@ -57,7 +57,8 @@ def region_holding(mask2d: np.ndarray, seeds: np.ndarray) -> np.ndarray:
 
 
 def open_cavity(emptied: np.ndarray, fill: np.ndarray, k_first: int, top_depth: float, hz: float,
-                cell_area: float, rho: np.ndarray, seeds: np.ndarray, R: float, fit_from_R: float = 4.0,
+                cell_area: float, rho: np.ndarray, seeds: np.ndarray, R: float, r_max: float,
+                fit_from_R: float = 4.0,
                 fit_to_R: float = 10.0, depression_R: float = 0.5,
                 depth_R: float | None = None) -> tuple[dict, dict, np.ndarray]:
     """The open-cavity measures (:data:`CAVITY_KEYS`), their reasons, and the (nx, ny) open depths [m].
@@ -67,7 +68,8 @@ def open_cavity(emptied: np.ndarray, fill: np.ndarray, k_first: int, top_depth: 
     k_first : index of the first layer below the cap layers; top_depth : the depth of
         its upper face below the original surface [m]; hz : layer thickness [m]
     cell_area : horizontal cell area [m^2]; rho : (nx, ny) distance of the columns from the
-        axis [m]; seeds : (nx, ny) bool, the axis cells
+        axis [m]; seeds : (nx, ny) bool, the axis cells; r_max : the search radius [m] (the
+        depression is looked for inside it; ``depression_truncated`` when it reaches it)
     fit_from_R, fit_to_R : depth range of the wall fit [R] (capped at 0.6 x ``depth_R``)
     depression_R : the missing thickness that makes a column part of the depression [R]
     depth_R : the crater's depth on the axis [R], if known
@@ -109,13 +111,15 @@ def open_cavity(emptied: np.ndarray, fill: np.ndarray, k_first: int, top_depth: 
     n_deficit = max(1, int(round((fit_from_R * R - top_depth) / hz)))
     lo = max(0, k_first + 1 - n_deficit)
     missing = ((1.0 - np.clip(fill[:, :, lo: k_first + 1], 0.0, 1.0)) * hz).sum(axis=2)
-    sagged = region_holding(missing >= depression_R * R, seeds | core)
+    sagged = region_holding((missing >= depression_R * R) & (rho <= r_max), seeds | core)
     hole_r = 0.5 * (out["crater_opening_diameter_R"] or 0.0) * R + 2.0 * math.sqrt(cell_area)
     ring = sagged & (rho > hole_r)
     if ring.any():
         out["depression_diameter_R"] = 2.0 * math.sqrt(sagged.sum() * cell_area / math.pi) / R
         out["depression_depth_R"] = float(missing[ring].mean() / R)
+        out["depression_truncated"] = bool(np.any(sagged & (rho > r_max - 1.5 * math.sqrt(cell_area))))
     else:
+        why["depression_truncated"] = "no depression"
         why["depression_diameter_R"] = why["depression_depth_R"] = (
             f"no column outside the hole (beyond {hole_r / R:.3g} R) misses {depression_R:g} R of material "
             f"above {fit_from_R:g} R")

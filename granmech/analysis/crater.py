@@ -251,7 +251,7 @@ class Crater(Analysis):
         k_first = below_cap[0]
         cavity = dict(emptied=emptied & (zc < self.z_surface)[None, None, :], fill=f * ratio, k_first=k_first,
                       top_depth=self.z_surface - (zc[k_first] + 0.5 * grid.hz), hz=grid.hz, cell_area=cell_area,
-                      rho=rho, seeds=seed_cells, R=R)
+                      rho=rho, seeds=seed_cells, R=R, r_max=r_max)
         if not np.any(col):
             self._cavity(cavity, None)
             self._set("crater_diameter_R", diam / R)
