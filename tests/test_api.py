@@ -86,6 +86,10 @@ def test_impact_from_target_equals_impact_from_file(small_target, tmp_path):
     row = next(line for line in text.splitlines() if line.startswith("| ejecta"))
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells[1] == cells[2], row
+    # examples/crater_sensitivity.py: one row per definition, the default marked
+    ns = runpy.run_path(str(REPO / "examples" / "crater_sensitivity.py"), run_name="example")
+    rows = [line for line in ns["table"]([ns["measure"](str(a.out))], "a").splitlines() if line.startswith("| 0.")]
+    assert len(rows) == 18 and sum("(default)" in line for line in rows) == 1
 
 
 def test_impact_options_and_errors(small_target, tmp_path):
