@@ -63,6 +63,17 @@ def test_same_configuration_same_key():
     assert others[2].target_key == a.target_key  # the run's material override is not the target's
 
 
+def test_keys_do_not_follow_the_file_format_version(monkeypatch):
+    """A layout change that only adds fields keeps every key (finished runs stay cached)."""
+    import granmech.io
+    from granmech.study import TARGET_DEFAULTS
+
+    target = {**TARGET_DEFAULTS, "phi": 0.3, "side_R": 12}
+    before = (target_key(target), run_key(target, {"v": 3.0}))
+    monkeypatch.setattr(granmech.io, "FORMAT_VERSION", granmech.io.FORMAT_VERSION + 7)
+    assert (target_key(target), run_key(target, {"v": 3.0})) == before
+
+
 def test_grid_expansion_blocks_and_repeats():
     s = SweepSpec.from_dict({"fixed": BASE, "grid": [
         {"name": "speed", "phi": [0.2, 0.3], "v": [2, 5]},

@@ -13,11 +13,15 @@ from collections.abc import Mapping
 from typing import Any
 
 from ..config import ImpactConfig
-from ..io import FORMAT_VERSION
 from ..material import Material
 
 #: Version of the key derivation (bump when the canonical configuration changes meaning).
 KEY_VERSION = 1
+#: The file-layout generation a key names: raised only when a layout change alters what a
+#: stored run or target means, so that the study does not reuse it.  File format version 2
+#: only added fields (a checkpoint's z_bottom, a run's cpu_s): its runs and version 1's
+#: hold the same results, and keep their keys.
+KEYED_LAYOUT = 1
 #: Hex digits of the SHA-256 kept in a key (64 bits).
 KEY_LENGTH = 16
 
@@ -38,8 +42,8 @@ def target_material(target: Mapping[str, Any]) -> Material:
 
 
 def target_config(target: Mapping[str, Any]) -> dict:
-    """The canonical description of a target: key version, format version, material, parameters."""
-    return {"key_version": KEY_VERSION, "format_version": FORMAT_VERSION, "kind": "target",
+    """The canonical description of a target: key version, keyed layout, material, parameters."""
+    return {"key_version": KEY_VERSION, "format_version": KEYED_LAYOUT, "kind": "target",
             "material": target_material(target).to_dict(), "target": dict(target)}
 
 
@@ -47,7 +51,7 @@ def run_config(target: Mapping[str, Any], impact: Mapping[str, Any]) -> dict:
     """The canonical description of a run: target + the full ImpactConfig + the run's material."""
     cfg = ImpactConfig.from_dict(dict(impact))
     mat = cfg.material_for(target_material(target))
-    return {"key_version": KEY_VERSION, "format_version": FORMAT_VERSION, "kind": "impact",
+    return {"key_version": KEY_VERSION, "format_version": KEYED_LAYOUT, "kind": "impact",
             "material": mat.to_dict(), "target": dict(target), "impact": cfg.to_dict()}
 
 
