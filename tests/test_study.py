@@ -63,15 +63,13 @@ def test_same_configuration_same_key():
     assert others[2].target_key == a.target_key  # the run's material override is not the target's
 
 
-def test_keys_do_not_follow_the_file_format_version(monkeypatch):
-    """A layout change that only adds fields keeps every key (finished runs stay cached)."""
-    import granmech.io
-    from granmech.study import TARGET_DEFAULTS
-
-    target = {**TARGET_DEFAULTS, "phi": 0.3, "side_R": 12}
-    before = (target_key(target), run_key(target, {"v": 3.0}))
-    monkeypatch.setattr(granmech.io, "FORMAT_VERSION", granmech.io.FORMAT_VERSION + 7)
-    assert (target_key(target), run_key(target, {"v": 3.0})) == before
+def test_keys_of_version_1_sweeps_are_kept():
+    """Format version 2 only added fields: a configuration keeps the key that granmech gave it
+    with version-1 files (computed by the code at 77e3ab9), so finished sweeps stay cached."""
+    target = {"phi": 0.3, "side_R": 12.0, "height_R": None, "target_seed": 0, "gamma": 0.05,
+              "surface_correction": "mirror", "max_tries": 100, "local_radius_R": 5.0}
+    assert target_key(target) == "4003b885b4ac3757"
+    assert run_key(target, {"v": 3.0}) == "d04419fe793dd1a6"
 
 
 def test_grid_expansion_blocks_and_repeats():
