@@ -112,3 +112,31 @@ def test_bowl(packing):
         width = 2 * math.sqrt(max(rs**2 - (rs - z)**2, 0.0))
         assert r[key] == pytest.approx(width, abs=2.5), key
     assert r["crater_cavity_depth_R"] == pytest.approx(d, abs=1.5)
+
+
+def test_rim_where_material_piles_up_and_none_without(packing):
+    """Grains piled one layer high on a ring 14-17 R from the axis around a cone 24 R wide:
+    the rim is found at that ring, 2 R high (a grain's diameter above the old tops); the
+    bare cone has no rim, with its reason.  The random packing has no contacts, so grains
+    within 2 R of each other count as one body here."""
+    D, d = 24.0, 12.0
+    cone = carve(packing, AXIS, ZS, "cone", D, d, L, L)
+    rng = np.random.default_rng(7)
+    n = 400
+    rad = rng.uniform(14.0, 17.0, n)
+    ang = rng.uniform(0.0, 2 * math.pi, n)
+    pile = np.column_stack([AXIS[0] + rad * np.cos(ang), AXIS[1] + rad * np.sin(ang), np.full(n, ZS + R)])
+    x = np.vstack([packing[~cone], pile])
+    fin = {"x": x, "radius": np.full(len(x), R), "types": np.ones(len(x), int)}
+    ini = frame(packing, np.ones(len(packing), bool))
+    r = Crater(R, ZS, cluster_gap_R=2.0).compute(fin, L, L, AXIS, initial=ini).results()
+    assert 28.0 <= r["crater_rim_diameter_R"] <= 35.0
+    assert 1.5 <= r["crater_rim_height_R"] <= 3.5
+    bare = Crater(R, ZS, cluster_gap_R=2.0).compute(frame(packing, ~cone), L, L, AXIS, initial=ini)
+    flying = np.vstack([packing[~cone], pile + [0.0, 0.0, 10.0]])     # the same grains in flight
+    airborne = Crater(R, ZS, cluster_gap_R=2.0).compute(
+        {"x": flying, "radius": np.full(len(flying), R), "types": np.ones(len(flying), int)}, L, L, AXIS,
+        initial=ini).results()
+    assert airborne["crater_rim_diameter_R"] is None
+    assert bare.results()["crater_rim_diameter_R"] is None
+    assert "no rim" in bare.reasons["crater_rim_diameter_R"]

@@ -25,6 +25,14 @@ surface opens only the top layer or two; the hole opens deep.
   surface).
 
 Cells below material (an overhang) are not part of the open cavity.
+
+Rim (:func:`rim`): the surface height of a column is the top of its highest grain
+(columns of ``bin_R`` x ``bin_R``, default 3 R: narrower columns of a porous target
+often hold no grain near the surface); the rise is the final height less the initial
+one, averaged in rings around the axis.  Only the grains of the target's largest
+contact cluster count (ejecta in flight do not).  A rim exists where the largest mean rise
+outside the hole's opening exceeds ``min_rise_R`` (default 0.5 R): the rim-to-rim
+diameter is twice that ring's radius, the rim height its rise.
 """
 
 from __future__ import annotations
@@ -33,11 +41,17 @@ import math
 
 import numpy as np
 from scipy.ndimage import label
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from ._geometry import contact_pairs
 
 #: keys of :func:`open_cavity` (lengths in R, angle in degrees, volume in R^3)
 CAVITY_KEYS = ("crater_opening_diameter_R", "crater_opening_2R_diameter_R", "crater_opening_5R_diameter_R",
                "crater_cone_half_angle_deg", "crater_cavity_volume_R3", "crater_cavity_depth_R",
                "depression_diameter_R", "depression_depth_R", "depression_truncated")
+#: keys of :func:`rim`
+RIM_KEYS = ("crater_rim_diameter_R", "crater_rim_height_R")
 
 
 def open_depth_layers(emptied: np.ndarray, k_first: int) -> np.ndarray:
@@ -124,3 +138,55 @@ def open_cavity(emptied: np.ndarray, fill: np.ndarray, k_first: int, top_depth: 
             f"no column outside the hole (beyond {hole_r / R:.3g} R) misses {depression_R:g} R of material "
             f"above {fit_from_R:g} R")
     return out, why, depth_open
+
+
+def _column_tops(x: np.ndarray, r: np.ndarray, axis, lx: float, ly: float, cell: float, n: int) -> np.ndarray:
+    """(n, n) highest grain top [m] per column of an n x n grid of ``cell`` centred on the axis (NaN: none)."""
+    dx = (x[:, 0] - axis[0] + 0.5 * lx) % lx - 0.5 * lx
+    dy = (x[:, 1] - axis[1] + 0.5 * ly) % ly - 0.5 * ly
+    i = np.floor(dx / cell + 0.5 * n).astype(int)
+    j = np.floor(dy / cell + 0.5 * n).astype(int)
+    ok = (i >= 0) & (i < n) & (j >= 0) & (j < n)
+    top = np.full(n * n, -np.inf)
+    np.maximum.at(top, i[ok] * n + j[ok], x[ok, 2] + r[ok])
+    top[~np.isfinite(top)] = np.nan
+    return top.reshape(n, n)
+
+
+def largest_cluster(x: np.ndarray, r: np.ndarray, lx: float, ly: float, tol: float) -> np.ndarray:
+    """Mask of the grains of the largest cluster of touching grains (gap < ``tol`` [m])."""
+    pairs = contact_pairs(x, r, lx, ly, tol)
+    n = len(x)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, labels = connected_components(graph, directed=False)
+    return labels == np.argmax(np.bincount(labels))
+
+
+def rim(final: tuple, initial: tuple, axis, lx: float, ly: float, R: float, r_max: float, hole_R: float,
+        bin_R: float = 3.0, min_rise_R: float = 0.5, cluster_gap_R: float = 0.01) -> tuple[dict, dict]:
+    """``crater_rim_diameter_R`` and ``crater_rim_height_R`` (:data:`RIM_KEYS`) and their reasons.
+
+    final, initial : (positions (N, 3) [m], radii (N,) [m]) of the grains
+    r_max : search radius [m]; hole_R : the hole's opening diameter [R] (the rim is looked for
+        outside it); cluster_gap_R : grains closer than this gap [R] are one body
+    """
+    cell = bin_R * R
+    n = 2 * int(r_max / cell) + 1
+    body = largest_cluster(*final, lx, ly, cluster_gap_R * R) if len(final[0]) > 1 else np.ones(len(final[0]), bool)
+    rise = (_column_tops(final[0][body], final[1][body], axis, lx, ly, cell, n)
+            - _column_tops(*initial, axis, lx, ly, cell, n))
+    c = (np.arange(n) - 0.5 * (n - 1)) * cell
+    rho = np.hypot(c[:, None], c[None, :])
+    ring = np.floor(rho / cell).astype(int)
+    ok = np.isfinite(rise) & (rho <= r_max) & (rho > 0.5 * hole_R * R)
+    if not ok.any():
+        return {k: None for k in RIM_KEYS}, {k: "no grain column outside the hole" for k in RIM_KEYS}
+    sums = np.bincount(ring[ok], weights=rise[ok])
+    counts = np.bincount(ring[ok])
+    mean = np.where(counts > 0, sums / np.maximum(counts, 1), -np.inf)
+    k = int(np.argmax(mean))
+    if mean[k] < min_rise_R * R:
+        why = (f"no rim: the surface outside the hole rises by at most {mean[k] / R:.2g} R "
+               f"(< {min_rise_R:g} R) in any ring")
+        return {k_: None for k_ in RIM_KEYS}, {k_: why for k_ in RIM_KEYS}
+    return {"crater_rim_diameter_R": 2.0 * (k + 0.5) * bin_R, "crater_rim_height_R": float(mean[k] / R)}, {}

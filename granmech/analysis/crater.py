@@ -83,14 +83,14 @@ from scipy.ndimage import generate_binary_structure, label
 from ..material import ParameterError
 from ._base import Analysis, fraction, positive, result
 from ._geometry import Frame, minimum_image
-from .cavity import CAVITY_KEYS, open_cavity
+from .cavity import CAVITY_KEYS, RIM_KEYS, open_cavity, rim
 from .compaction import relative_local_compaction
 from .figures import COMPACTION_CMAP, new_figure
 from .grid import AxisGrid
 
 REFERENCES = ("initial", "farfield")
 _KEYS = ("crater_diameter_R", "crater_depth_R", "crater_aspect_ratio", "crater_volume_R3",
-         "crater_truncated", "crater_diameter_top_layer_R", "crater_diameter_slope") + CAVITY_KEYS
+         "crater_truncated", "crater_diameter_top_layer_R", "crater_diameter_slope") + CAVITY_KEYS + RIM_KEYS
 #: Cells whose reference filling factor is below this fraction of the bulk one are "no target".
 REFERENCE_FLOOR = 0.05
 
@@ -114,6 +114,8 @@ class Crater(Analysis):
     farfield_radius_R : far-field cells for reference="farfield" [R] (default: the search radius)
     include_projectile : count the projectile as filled volume (default False)
     quadrature : quadrature points per axis and sphere (default 4)
+    cluster_gap_R : for the rim, grains closer than this gap [R] are one body; only the
+        largest one (the target) counts (default 0.01)
     """
 
     def __init__(self, R: float, z_surface: float, *, cell_R: float = 1.0, smooth_R: float = 1.0,
@@ -121,7 +123,7 @@ class Crater(Analysis):
                  search_radius_R: float | None = None, seed_radius_R: float = 3.0,
                  axis_radius_R: float = 1.0, cap_R: float = 1.0, diameter_layers: int = 4,
                  farfield_radius_R: float | None = None, include_projectile: bool = False,
-                 quadrature: int = 4) -> None:
+                 quadrature: int = 4, cluster_gap_R: float = 0.01) -> None:
         super().__init__()
         self.R = positive("R", R, "m")
         self.z_surface = float(z_surface)
@@ -140,6 +142,7 @@ class Crater(Analysis):
         self.farfield_radius_R = farfield_radius_R
         self.include_projectile = bool(include_projectile)
         self.quadrature = int(quadrature)
+        self.cluster_gap_R = positive("cluster_gap_R", cluster_gap_R, "R", allow_zero=True)
 
     diameter_R = result("crater_diameter_R", "Upper (equivalent-circle) diameter at the original surface [R].")
     depth_R = result("crater_depth_R", "Depth below the original surface on the axis [R].")
@@ -282,8 +285,15 @@ class Crater(Analysis):
 
     def _cavity(self, args: dict, depth_R: float | None) -> None:
         values, reasons, open_depth = open_cavity(**args, depth_R=depth_R)
-        for k, v in values.items():
-            self._set(k, v, reasons.get(k))
+        final, initial, lx, ly, axis = self._frames
+        if initial is not None:
+            rims, why = rim(self._bodies(final), self._bodies(initial), axis, lx, ly, self.R, args["r_max"],
+                            values["crater_opening_diameter_R"] or values["crater_opening_5R_diameter_R"] or 0.0,
+                            cluster_gap_R=self.cluster_gap_R)
+        else:
+            rims, why = {k: None for k in RIM_KEYS}, {k: "needs the initial frame" for k in RIM_KEYS}
+        for k, v in {**values, **rims}.items():
+            self._set(k, v, {**reasons, **why}.get(k))
         self._set("open_depth", open_depth, scalar=False)
 
     # -- figure ----------------------------------------------------------------------------------
