@@ -44,7 +44,7 @@ class RunFiles:
         p = self.path(key)
         if p is None:
             return None
-        from ..analysis.runfile import load_run
+        from ..io import load_run
 
         run = load_run(p)
         self._cache = {key: run}  # keep one run in memory
