@@ -192,3 +192,52 @@ def test_yield_fit():
     out = fit_yield_linear(v, 3.0 * v)
     assert out["alpha"] == pytest.approx(3.0) and out["r2"] == pytest.approx(1.0)
     assert fit_yield_linear([5.0], [1.0])["alpha"] is None
+
+
+# ---------------------------------------------------------------- the same statistics by other choices
+def test_linear_bin_fit_and_ks_test_tell_thompson_from_maxwell():
+    rng = np.random.default_rng(11)
+    U = 3e-16
+    E = sample_thompson(4000, U, rng)
+    from granmech.analysis.ejecta import fit_thompson_lsq_linear, thompson_ks
+
+    lin = fit_thompson_lsq_linear(E)
+    assert lin["U"] == pytest.approx(U, rel=0.15)
+    good = thompson_ks(E, fit_thompson_mle(E)["U"])
+    assert good["p"] > 0.01 and good["D"] < 0.03
+    Em = sample_maxwell_energy(4000, 2e-16, rng)
+    bad = thompson_ks(Em, fit_thompson_mle(Em)["U"])
+    assert bad["p"] < 1e-6
+    assert fit_thompson_lsq_linear(E[:10])["U"] is None
+
+
+def test_clusters_as_bodies_and_rotational_energy():
+    """Six ejected pairs in contact, each moving as one, and four single grains; every grain
+    spins at w.  Body energies are (1/2) M |P/M|^2 by hand; the rotational share is
+    sum (1/5) m r^2 w^2 / sum ((1/2) m v^2 + (1/5) m r^2 w^2)."""
+    rows, vel, spin = [], [], []
+    for k in range(6):
+        base = np.array([10.0 + 8 * k, 20.0, 100.0]) * R
+        rows += [base, base + [2 * R * 0.999, 0.0, 0.0]]
+        vel += [[0.0, 0.0, 1.0 + k]] * 2
+    for k in range(4):
+        rows.append(np.array([10.0 + 8 * k, 60.0, 100.0]) * R)
+        vel.append([0.5, 0.0, 2.0 + k])
+    n = len(rows)
+    w = np.tile([1e5, 0.0, 0.0], (n, 1))
+    fr = {"x": np.array(rows), "v": np.array(vel), "omega": w, "radius": np.full(n, R), "mass": np.full(n, M),
+          "types": np.ones(n, int), "ids": np.arange(1, n + 1)}
+    e = Ejecta(ZS, R, v0=V0).compute(fr, L, L)
+    r = e.results()
+    assert r["ejecta_yield"] == n and r["ejecta_body_yield"] == 10
+    v = np.array(vel)
+    pair_e = [0.5 * (2 * M) * float(v[2 * k] @ v[2 * k]) for k in range(6)]
+    single_e = [0.5 * M * float(v[12 + k] @ v[12 + k]) for k in range(4)]
+    assert r["ejecta_thompson_U_bodies"] == pytest.approx(fit_thompson_mle(pair_e + single_e)["U"], rel=1e-12)
+    e_tr = 0.5 * M * np.einsum("ij,ij->i", v, v)
+    e_rot = 0.2 * M * R**2 * 1e10 * np.ones(n)
+    assert r["ejecta_rotational_share"] == pytest.approx(e_rot.sum() / (e_tr + e_rot).sum(), rel=1e-12)
+    assert r["ejecta_thompson_U_total"] == pytest.approx(fit_thompson_mle(e_tr + e_rot)["U"], rel=1e-12)
+    no_spin = Ejecta(ZS, R).compute({k: val for k, val in fr.items() if k != "omega"}, L, L)
+    assert no_spin.results()["ejecta_thompson_U_total"] is None
+    assert "angular" in no_spin.reasons["ejecta_thompson_U_total"]

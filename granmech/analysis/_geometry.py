@@ -20,7 +20,8 @@ class Frame:
     """One snapshot of the bodies as plain arrays (SI units).
 
     x (N, 3) [m], radius (N,) [m]; optional ids (N,), types (N,) (1 grain,
-    2 projectile; default all grains), v (N, 3) [m/s], mass (N,) [kg].
+    2 projectile; default all grains), v (N, 3) [m/s], mass (N,) [kg],
+    omega (N, 3) [rad/s].
     """
 
     x: np.ndarray
@@ -29,6 +30,7 @@ class Frame:
     types: np.ndarray | None = None
     v: np.ndarray | None = None
     mass: np.ndarray | None = None
+    omega: np.ndarray | None = None
 
     @classmethod
     def coerce(cls, obj) -> "Frame":
@@ -56,7 +58,8 @@ class Frame:
             return a.reshape(shape)
 
         return cls(x=x, radius=radius, ids=opt("ids", np.int64, (n,)), types=opt("types", np.int64, (n,)),
-                   v=opt("v", np.float64, (n, 3)), mass=opt("mass", np.float64, (n,)))
+                   v=opt("v", np.float64, (n, 3)), mass=opt("mass", np.float64, (n,)),
+                   omega=opt("omega", np.float64, (n, 3)))
 
     @property
     def n(self) -> int:

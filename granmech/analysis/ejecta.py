@@ -198,6 +198,51 @@ def fit_thompson_lsq(E, bins_per_decade: int = 5, min_samples: int = 20) -> dict
     return {"U": u * s, "U_err": u * s * math.sqrt(pcov[1, 1]), "c": c * s, "c_err": c * s * math.sqrt(pcov[0, 0])}
 
 
+def fit_thompson_lsq_linear(E, min_samples: int = 20) -> dict:
+    """Least squares of f(E) = c E/(E+U)^3 on the density in ceil(sqrt(n)) linear bins from 0
+    to the 90th percentile of the energies (weights sqrt(counts), empty bins included; linear
+    bins up to the largest energy of a law with an E^-2 tail would put nearly every energy
+    into the first); U [J]."""
+    E = np.asarray(E, dtype=float)
+    E = E[np.isfinite(E) & (E > 0)]
+    n = len(E)
+    if n < min_samples:
+        return _none_fit(("U", "U_err"), f"{n} energies, need >= {min_samples} for a histogram fit")
+    scale = float(np.median(E))
+    counts, edges = np.histogram(E / scale, bins=int(math.ceil(math.sqrt(n))),
+                                 range=(0.0, float(np.quantile(E, 0.9)) / scale))
+    centres, width = 0.5 * (edges[1:] + edges[:-1]), edges[1] - edges[0]
+    dens = counts / (n * width)
+
+    def model(e, c, u):
+        return c * e / (e + u) ** 3
+
+    u0 = 1.0 / 2.414
+    try:
+        popt, pcov = curve_fit(model, centres, dens, p0=[2.0 * u0, u0], sigma=1.0 / np.sqrt(np.maximum(counts, 1)),
+                               bounds=([0.0, 1e-6], [np.inf, np.inf]), maxfev=20000)
+    except (RuntimeError, ValueError) as exc:
+        return _none_fit(("U", "U_err"), f"histogram fit failed: {exc}")
+    if not 1e-3 < popt[1] < 1e3:
+        return _none_fit(("U", "U_err"), f"the fit ran to U = {popt[1]:.2g} x the median energy: the linear "
+                                         f"bins ({len(counts)} for {n} energies) hold no Thompson law")
+    return {"U": float(popt[1] * scale), "U_err": float(math.sqrt(pcov[1, 1]) * scale)}
+
+
+def thompson_ks(E, U: float | None) -> dict:
+    """Kolmogorov-Smirnov distance D and p-value of the energies against the Thompson law of
+    this U [J].  With U fitted to the same energies the p-value is optimistic (larger than for
+    a U given in advance)."""
+    from scipy.stats import kstest
+
+    E = np.asarray(E, dtype=float)
+    E = E[np.isfinite(E) & (E > 0)]
+    if U is None or len(E) < 5:
+        return {"D": None, "p": None, "reason": "no Thompson fit" if U is None else f"{len(E)} energies, need >= 5"}
+    res = kstest(E, lambda e: thompson_cdf(e, U))
+    return {"D": float(res.statistic), "p": float(res.pvalue)}
+
+
 def fit_maxwell_lsq(E, bins_per_decade: int = 5, min_samples: int = 20) -> dict:
     """Least squares of f(E) = A sqrt(E) exp(-E/kT) on the log-binned density; kT [J], T [K]."""
     def p0(e):
@@ -544,7 +589,7 @@ class Ejecta(Analysis):
                 src = match_ids(ini.ids, fr.ids[idx])
                 ok = src >= 0
                 depths[ok] = (self.z_surface - ini.x[src[ok], 2]) / self.R
-        _, sizes = contact_clusters(fr.x[idx], fr.radius[idx], lx, ly, self.contact_tol)
+        labels, sizes = contact_clusters(fr.x[idx], fr.radius[idx], lx, ly, self.contact_tol)
         self._set("ejecta_mass", float(m.sum()))
         sample = EjectaSample(energies=energies, speeds=speed, speeds_over_v0=so, angles=angles, depths_R=depths,
                               cluster_sizes=sizes, yields=(n,))
@@ -552,7 +597,41 @@ class Ejecta(Analysis):
         self.distributions.compute(sample)
         for k, val in self.distributions.results().items():
             self._set(k, val, self.distributions.reasons.get(k))
+        self._variants(fr, idx, m, v, energies, labels)
         return self
+
+    def _variants(self, fr: Frame, idx, m, v, energies, labels) -> None:
+        """The same energy statistics by other choices (docs/analysis.md §4b): clusters as
+        bodies, rotational energy included, least squares on linear bins, a KS test."""
+        ks = thompson_ks(energies, self._get("ejecta_thompson_U"))
+        self._set("ejecta_thompson_ks_D", ks["D"], ks.get("reason"))
+        self._set("ejecta_thompson_ks_p", ks["p"], ks.get("reason"))
+        lin = fit_thompson_lsq_linear(energies)
+        self._set("ejecta_thompson_U_lsq_linear", lin["U"], lin.get("reason"))
+        self._set("ejecta_thompson_U_lsq_linear_err", lin["U_err"], lin.get("reason"))
+        n = len(idx)
+        self._set("ejecta_body_yield", int(labels.max()) + 1 if n else 0)
+        if n:
+            mass = np.bincount(labels, weights=m)
+            p = np.stack([np.bincount(labels, weights=m * v[:, k]) for k in range(3)], axis=1)
+            e_body = 0.5 * np.einsum("ij,ij->i", p, p) / mass
+        else:
+            e_body = np.zeros(0)
+        th = fit_thompson_mle(e_body)
+        self._set("ejecta_thompson_U_bodies", th["U"], th.get("reason"))
+        self._set("ejecta_thompson_U_bodies_err", th["U_err"], th.get("reason"))
+        if fr.omega is None:
+            why = "the frame has no angular velocities"
+            self._unset(("ejecta_thompson_U_total", "ejecta_thompson_U_total_err", "ejecta_rotational_share"), why)
+            return
+        w = fr.omega[idx]
+        e_rot = 0.5 * 0.4 * m * fr.radius[idx] ** 2 * np.einsum("ij,ij->i", w, w)
+        total = energies + e_rot
+        th = fit_thompson_mle(total)
+        self._set("ejecta_thompson_U_total", th["U"], th.get("reason"))
+        self._set("ejecta_thompson_U_total_err", th["U_err"], th.get("reason"))
+        self._set("ejecta_rotational_share", float(e_rot.sum() / total.sum()) if total.sum() > 0 else None,
+                  "no ejecta energy")
 
     def figure(self):
         """The distributions figure of this run (see :meth:`EjectaDistributions.figure`)."""
