@@ -21,7 +21,7 @@ class Frame:
 
     x (N, 3) [m], radius (N,) [m]; optional ids (N,), types (N,) (1 grain,
     2 projectile; default all grains), v (N, 3) [m/s], mass (N,) [kg],
-    omega (N, 3) [rad/s].
+    omega (N, 3) [rad/s], time [s].
     """
 
     x: np.ndarray
@@ -31,6 +31,7 @@ class Frame:
     v: np.ndarray | None = None
     mass: np.ndarray | None = None
     omega: np.ndarray | None = None
+    time: float | None = None
 
     @classmethod
     def coerce(cls, obj) -> "Frame":
@@ -59,7 +60,8 @@ class Frame:
 
         return cls(x=x, radius=radius, ids=opt("ids", np.int64, (n,)), types=opt("types", np.int64, (n,)),
                    v=opt("v", np.float64, (n, 3)), mass=opt("mass", np.float64, (n,)),
-                   omega=opt("omega", np.float64, (n, 3)))
+                   omega=opt("omega", np.float64, (n, 3)),
+                   time=None if get("time") is None else float(get("time")))
 
     @property
     def n(self) -> int:

@@ -571,6 +571,7 @@ class Ejecta(Analysis):
     def compute(self, final, lx: float, ly: float, initial=None) -> "Ejecta":
         self._start()
         fr = Frame.coerce(final)
+        self._set("ejecta_frame_time", fr.time, "the frame carries no time")
         sel = select_ejecta(fr, self.z_surface)
         idx = np.flatnonzero(sel)
         self._set("mask", sel, scalar=False)
@@ -634,6 +635,12 @@ class Ejecta(Analysis):
                   "no ejecta energy")
 
     def figure(self):
-        """The distributions figure of this run (see :meth:`EjectaDistributions.figure`)."""
+        """The distributions figure of this run (see :meth:`EjectaDistributions.figure`), titled
+        with the frame's time and the selection."""
         self._get_check()
-        return self.distributions.figure()
+        fig = self.distributions.figure()
+        t = self._get("ejecta_frame_time")
+        when = "" if t is None else f" at t = {t * 1e6:.3g} µs"
+        fig.suptitle(f"ejecta{when}: grains above the original surface moving up, counted one by one, "
+                     f"translational energy (docs/analysis.md §4, §4b)")
+        return fig
