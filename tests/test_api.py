@@ -90,6 +90,10 @@ def test_impact_from_target_equals_impact_from_file(small_target, tmp_path):
     ns = runpy.run_path(str(REPO / "examples" / "crater_sensitivity.py"), run_name="example")
     rows = [line for line in ns["table"]([ns["measure"](str(a.out))], "a").splitlines() if line.startswith("| 0.")]
     assert len(rows) == 18 and sum("(default)" in line for line in rows) == 1
+    # examples/ejecta_statistics.py: one row per run, a cell per column
+    ns = runpy.run_path(str(REPO / "examples" / "ejecta_statistics.py"), run_name="example")
+    line = ns["row"](str(a.out), "a")
+    assert line.count("|") == len(ns["COLUMNS"]) + 3
 
 
 def test_impact_options_and_errors(small_target, tmp_path):
