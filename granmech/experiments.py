@@ -112,9 +112,7 @@ class Impact:
 
     def analyze(self, figures: str | Path | None = None) -> Analysis:
         """Every analysis of the run file (docs/analysis.md); ``figures``: a directory."""
-        if figures is not None:
-            Path(figures).mkdir(parents=True, exist_ok=True)
-        return Analysis.of_run(self.out, figures=figures)
+        return analyze(self.out, figures=figures)
 
     def summary(self) -> str:
         """Depth, stopping time, where the projectile's energy went, the ledger residual."""

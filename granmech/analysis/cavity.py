@@ -41,10 +41,9 @@ import math
 
 import numpy as np
 from scipy.ndimage import label
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
-from ._geometry import contact_pairs
+from ._geometry import minimum_image
+from .ejecta import contact_clusters
 
 #: keys of :func:`open_cavity` (lengths in R, angle in degrees, volume in R^3)
 CAVITY_KEYS = ("crater_opening_diameter_R", "crater_opening_2R_diameter_R", "crater_opening_5R_diameter_R",
@@ -142,8 +141,8 @@ def open_cavity(emptied: np.ndarray, fill: np.ndarray, k_first: int, top_depth: 
 
 def _column_tops(x: np.ndarray, r: np.ndarray, axis, lx: float, ly: float, cell: float, n: int) -> np.ndarray:
     """(n, n) highest grain top [m] per column of an n x n grid of ``cell`` centred on the axis (NaN: none)."""
-    dx = (x[:, 0] - axis[0] + 0.5 * lx) % lx - 0.5 * lx
-    dy = (x[:, 1] - axis[1] + 0.5 * ly) % ly - 0.5 * ly
+    dx = minimum_image(x[:, 0] - axis[0], lx)
+    dy = minimum_image(x[:, 1] - axis[1], ly)
     i = np.floor(dx / cell + 0.5 * n).astype(int)
     j = np.floor(dy / cell + 0.5 * n).astype(int)
     ok = (i >= 0) & (i < n) & (j >= 0) & (j < n)
@@ -151,15 +150,6 @@ def _column_tops(x: np.ndarray, r: np.ndarray, axis, lx: float, ly: float, cell:
     np.maximum.at(top, i[ok] * n + j[ok], x[ok, 2] + r[ok])
     top[~np.isfinite(top)] = np.nan
     return top.reshape(n, n)
-
-
-def largest_cluster(x: np.ndarray, r: np.ndarray, lx: float, ly: float, tol: float) -> np.ndarray:
-    """Mask of the grains of the largest cluster of touching grains (gap < ``tol`` [m])."""
-    pairs = contact_pairs(x, r, lx, ly, tol)
-    n = len(x)
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    _, labels = connected_components(graph, directed=False)
-    return labels == np.argmax(np.bincount(labels))
 
 
 def rim(final: tuple, initial: tuple, axis, lx: float, ly: float, R: float, r_max: float, hole_R: float,
@@ -172,7 +162,8 @@ def rim(final: tuple, initial: tuple, axis, lx: float, ly: float, R: float, r_ma
     """
     cell = bin_R * R
     n = 2 * int(r_max / cell) + 1
-    body = largest_cluster(*final, lx, ly, cluster_gap_R * R) if len(final[0]) > 1 else np.ones(len(final[0]), bool)
+    labels, sizes = contact_clusters(*final, lx, ly, cluster_gap_R * R)
+    body = labels == np.argmax(sizes) if len(sizes) else np.zeros(0, bool)
     rise = (_column_tops(final[0][body], final[1][body], axis, lx, ly, cell, n)
             - _column_tops(*initial, axis, lx, ly, cell, n))
     c = (np.arange(n) - 0.5 * (n - 1)) * cell

@@ -7,6 +7,7 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
+from ..io.values import jsonable
 from .runfile import analyze_run
 
 
@@ -61,21 +62,10 @@ class Analysis(Mapping):
         return dict(self._values)
 
     def to_json(self, **kw) -> str:
-        return json.dumps(self._values, default=_json_default, allow_nan=True, **kw)
+        return json.dumps(jsonable(self._values), default=str, allow_nan=True, **kw)
 
     def __repr__(self) -> str:
         keys = ("penetration_depth_R", "t_stop", "crater_diameter_R", "ejecta_yield")
         shown = ", ".join(f"{k}={self._values.get(k)!r}" for k in keys if k in self._values)
         return f"Analysis({shown}, ... {len(self)} keys)"
 
-
-def _json_default(o):
-    import numpy as np
-
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"cannot write {type(o).__name__} as JSON")
