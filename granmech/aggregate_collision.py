@@ -14,10 +14,12 @@ largest, the clusters that hold grains of both aggregates, the kinetic energy an
 momentum passed between the aggregates.  The first contact is the first sample with a
 contact between grains of different origin, or with momentum passed between them (a
 contact in between: at tens of m/s a graze can begin and end within one sample).  It
-ends when, ``window`` after the first contact (or after t_pass = (gap + 2 (r_0 + r_1)) / v,
+ends when, a window after the first contact (or after t_pass = (gap + 2 (r_0 + r_1)) / v,
 the time the bodies need to pass each other ballistically, if that comes first),
-(n_clusters, largest, second) have not changed over ``window`` ("settled"), or at
-``t_max`` ("t_max").  The run file (kind
+(n_clusters, largest, second) have not changed over the window ("settled"), or at
+``t_max`` ("t_max").  The window is ``window``, or ``window_crossings`` crossing times
+(r_0 + r_1) / v if that is longer; with ``settle_fraction`` f > 0 the rule follows only the
+two largest clusters, each allowed to move by f N.  The run file (kind
 "collision") holds everything; a run killed at any time continues bit for bit.
 
 Engine level: :class:`CollisionConfig`, :func:`setup_collision`, :class:`CollisionRun`.
@@ -80,6 +82,11 @@ KEYS = {
     "t_max": ("s", "hard cap of simulated time"),
     "window": ("s", "end rule: (n_clusters, largest, second) unchanged over this time, counted from the "
                     "first contact (or t_pass)"),
+    "window_crossings": ("(r_0 + r_1) / v", "end rule: the window is at least this many crossing times "
+                                            "(r_0 + r_1) / v (0 = window alone)"),
+    "settle_fraction": ("N", "end rule: 0 = (n_clusters, largest, second) exactly unchanged; > 0 = largest "
+                             "and second each within this fraction of all grains of their values at the "
+                             "last change"),
     "sample_every": ("steps", "cadence of the cluster statistics (and of the end rule)"),
     "ledger_every": ("steps", "energy ledger cadence"),
     "frame_every": ("s", "snapshot cadence of all grains (first and last always)"),
@@ -108,6 +115,8 @@ class CollisionConfig(Validated):
     quiet_skin_R: float = 0.02
     t_max: float = 30e-6
     window: float = 2e-6
+    window_crossings: float = 0.0
+    settle_fraction: float = 0.0
     sample_every: int = 500
     ledger_every: int = 5000
     frame_every: float = 5e-6
@@ -131,6 +140,8 @@ class CollisionConfig(Validated):
         num("quiet_skin_R", 0.0, self.skin_R, lo_open=True)
         num("t_max", 0.0, lo_open=True)
         num("window", 0.0, lo_open=True)
+        num("window_crossings", 0.0)
+        num("settle_fraction", 0.0, 1.0)
         num("sample_every", 1, integer=True)
         num("ledger_every", 1, integer=True)
         num("frame_every", 0.0, lo_open=True)
@@ -341,6 +352,17 @@ class CollisionRun(RunLoop):
         p0[0] -= st["mass_0"] * st["v0"] * n1 / (n0 + n1)
         return float(np.linalg.norm(p0))
 
+    def _changed(self, now: tuple) -> bool:
+        """Whether (n_clusters, largest, second) counts as changed for the end rule: any change
+        since the last sample, or with ``settle_fraction`` f > 0, largest or second moved by
+        more than f N from its value at the last change."""
+        ser, f = self.series, self.config.settle_fraction
+        if f == 0.0:
+            return now != (ser["n_clusters"][-1], ser["largest"][-1], ser["second"][-1])
+        i = ser["t"].index(self.result["t_last_change"])
+        tol = f * len(self.state.ids)
+        return abs(now[1] - ser["largest"][i]) > tol or abs(now[2] - ser["second"][i]) > tol
+
     def _sample(self) -> None:
         s, ser, res, st = self.state, self.series, self.result, self.setup
         labels, sizes = clusters(s.x, s.radius, self.config.contact_gap_R * self.R)
@@ -348,7 +370,7 @@ class CollisionRun(RunLoop):
         n_mixed = int(np.count_nonzero((from1 > 0) & (from1 < sizes)))
         top = np.sort(sizes)[::-1]
         now = (len(sizes), int(top[0]), int(top[1]) if len(top) > 1 else 0)
-        if ser["t"] and now != (ser["n_clusters"][-1], ser["largest"][-1], ser["second"][-1]):
+        if ser["t"] and self._changed(now):
             res["t_last_change"] = s.time
         dp = self.momentum_transfer()
         p_ref = st["mass_0"] * st["v0"] * st["n_grains_1"] / (st["n_grains_0"] + st["n_grains_1"])
@@ -365,10 +387,17 @@ class CollisionRun(RunLoop):
         for k in LEDGER:
             self.ledger[k].append(float(e[k]))
 
+    @property
+    def window(self) -> float:
+        """The end rule's window [s]: max(window, window_crossings (r_0 + r_1) / v)."""
+        st = self.setup
+        return max(self.config.window, self.config.window_crossings * (st["r_outer_0"] + st["r_outer_1"]) / st["v0"])
+
     def _done(self) -> str | None:
         cfg, res, t, half = self.config, self.result, self.state.time, 0.5 * self.sim.dt
         t0 = min(self.setup["t_pass"], math.inf if res["t_first_contact"] is None else res["t_first_contact"])
-        if t - t0 >= cfg.window - half and t - res["t_last_change"] >= cfg.window - half:
+        window = self.window
+        if t - t0 >= window - half and t - res["t_last_change"] >= window - half:
             return "settled"
         if t >= cfg.t_max - half:
             return "t_max"

@@ -285,19 +285,15 @@ def aggregate(builder: str = typer.Argument(..., help="bpca | bcca | bam1 | bam2
     if out.exists() and not overwrite:
         _fail(f"{out} exists; pass --overwrite to replace it")
     mat = _material(gamma=gamma)
-    need = {"bpca": ("--n", n), "bam1": ("--n", n), "bam2": ("--n", n), "bcca": ("--k", k)}
-    if builder in need and need[builder][1] is None:
-        _fail(f"{builder} needs {need[builder][0]}")
-    if builder == "sphere" and (radius_R is None or phi is None):
-        _fail("sphere needs --radius (in R) and --phi")
-    build = {"bpca": lambda: ag.bpca(n, mat, seed), "bam1": lambda: ag.bam(n, mat, seed, migrations=1),
-             "bam2": lambda: ag.bam(n, mat, seed, migrations=2), "bcca": lambda: ag.bcca(k, mat, seed),
-             "sphere": lambda: ag.porous_sphere(radius_R, phi, mat, seed)}
-    if builder not in build:
-        _fail(f"unknown builder {builder!r}; one of {', '.join(build)}")
+    flags = {"n": "--n", "k": "--k", "radius_R": "--radius", "phi": "--phi"}
+    if builder not in ag.BUILDER_SIZES:
+        _fail(f"unknown builder {builder!r}; one of {', '.join(ag.BUILDER_SIZES)}")
+    sizes = {"n": n, "k": k, "radius_R": radius_R, "phi": phi}
+    if any(sizes[name] is None for name in ag.BUILDER_SIZES[builder]):
+        _fail(f"{builder} needs {' and '.join(flags[name] for name in ag.BUILDER_SIZES[builder])}")
     if settle < 0:
         _fail("--settle must be >= 0 steps")
-    agg = build[builder]()
+    agg = ag.build_aggregate(builder, mat, seed, **{name: sizes[name] for name in ag.BUILDER_SIZES[builder]})
     if settle:
         from .target import settle_check
 
@@ -381,7 +377,14 @@ def impact(target_file: Optional[Path] = typer.Argument(None, help="target HDF5 
            offset: Optional[str] = typer.Option(None, "--offset", help="impact point offset X,Y [R]"),
            random_offset: Optional[float] = typer.Option(None, "--random-offset",
                                                          help="random offset within this radius [R]"),
-           seed: Optional[int] = typer.Option(None, "--seed", help="seed of the random offset"),
+           seed: Optional[int] = typer.Option(None, "--seed",
+                                              help="seed of the random offset and of an aggregate projectile's "
+                                                   "orientation"),
+           projectile: Optional[Path] = typer.Option(None, "--projectile",
+                                                     help="an aggregate file as the projectile (default: the "
+                                                          "solid sphere)"),
+           incidence: Optional[float] = typer.Option(None, "--incidence",
+                                                     help="angle of the path from the normal [deg] (0 = vertical)"),
            dt: Optional[float] = typer.Option(None, "--dt", help="time step [s] (default from time scales)"),
            t_max: Optional[float] = typer.Option(None, "--t-max", help="hard cap of simulated time [s]"),
            E_th: Optional[float] = typer.Option(None, "--E-th", help="stopping energy threshold [J]"),
@@ -412,7 +415,8 @@ def impact(target_file: Optional[Path] = typer.Argument(None, help="target HDF5 
     if resume is not None:
         physics = [flag for flag, val in (("TARGET", target_file), ("--v", v), ("--config", config),
                                           ("--offset", offset), ("--random-offset", random_offset),
-                                          ("--seed", seed), ("--dt", dt), ("--E-th", E_th), ("--A", A),
+                                          ("--seed", seed), ("--projectile", projectile),
+                                          ("--incidence", incidence), ("--dt", dt), ("--E-th", E_th), ("--A", A),
                                           ("--eta-slide", eta_slide), ("--eta-roll", eta_roll),
                                           ("--eta-twist", eta_twist), ("--v-slide-star", v_slide_star),
                                           ("--omega-roll-star", omega_roll_star),
@@ -434,7 +438,9 @@ def impact(target_file: Optional[Path] = typer.Argument(None, help="target HDF5 
                 _fail(f"--offset must be X,Y in R, got {offset!r}")
             if len(over["offset_R"]) != 2:
                 _fail(f"--offset must be X,Y in R, got {offset!r}")
-        for key, val in (("random_offset_R", random_offset), ("seed", seed), ("dt", dt), ("E_th", E_th)):
+        for key, val in (("random_offset_R", random_offset), ("seed", seed), ("dt", dt), ("E_th", E_th),
+                         ("projectile_file", None if projectile is None else str(projectile)),
+                         ("incidence_deg", incidence)):
             if val is not None:
                 over[key] = val
         over.update(longer)

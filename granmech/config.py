@@ -108,6 +108,9 @@ class Validated:
         return "\n".join(rows)
 
 
+#: Largest angle of incidence accepted [deg]: a grazing path would travel many boxes before it hits.
+MAX_INCIDENCE_DEG = 80.0
+
 #: key -> (unit, help)
 KEYS = {
     "v": ("m/s", "impact speed (> 0)"),
@@ -115,7 +118,10 @@ KEYS = {
     "random_offset_R": ("R", "if > 0: draw the offset uniformly in a disc of this radius from `seed`"),
     "seed": ("-", "seed of the random offset"),
     "gap_R": ("R", "height of the projectile's lowest point above the highest grain"),
-    "projectile_radius_R": ("R", "projectile radius (paper: 3)"),
+    "projectile_radius_R": ("R", "projectile radius (paper: 3); of the solid sphere only"),
+    "projectile_file": ("path", "an aggregate file (granmech aggregate) as the projectile, turned by a "
+                                "uniform random rotation from `seed`; empty = the solid sphere"),
+    "incidence_deg": ("deg", "angle of the path from the surface normal (0 = vertical), tilted towards +x"),
     "dt": ("s", "time step (0 = default from the contact time scales)"),
     "skin_R": ("R", "Verlet skin of the grain list (of the grains near motion)"),
     "quiet_skin_R": ("R", "skin of the grains away from any motion (<= skin_R; = skin_R: one skin for all)"),
@@ -154,6 +160,8 @@ class ImpactConfig(Validated):
     seed: int = 0
     gap_R: float = 0.5
     projectile_radius_R: float = 3.0
+    projectile_file: str = ""
+    incidence_deg: float = 0.0
     dt: float = 0.0
     skin_R: float = 0.4
     quiet_skin_R: float = 0.02
@@ -189,6 +197,11 @@ class ImpactConfig(Validated):
         num("seed", 0, integer=True)
         num("gap_R", 0.0)
         num("projectile_radius_R", 1.0)
+        if not isinstance(self.projectile_file, (str, Path)):
+            raise ParameterError(f"projectile_file must be the path of an aggregate file (or empty), "
+                                 f"got {self.projectile_file!r}")
+        self.projectile_file = str(self.projectile_file)
+        num("incidence_deg", 0.0, MAX_INCIDENCE_DEG)
         num("dt", 0.0)
         num("skin_R", 0.0, 2.0, lo_open=True)
         num("quiet_skin_R", 0.0, self.skin_R, lo_open=True)

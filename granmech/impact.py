@@ -1,9 +1,13 @@
-"""The impact experiment: a rigid sphere shot into a porous target (docs/model.md §4).
+"""The impact experiment: a projectile shot into a porous target (docs/model.md §4).
 
 The projectile is a solid sphere of radius 3R and mass 27 m (the grain
-material's density; no internal structure) with silica contact properties.  It
+material's density; no internal structure) with silica contact properties, or an
+aggregate of grains (``projectile_file``: a porous projectile that can break up).  It
 starts with its lowest point ``gap_R`` (default 0.5 R) above the highest grain,
-at the impact point (box centre plus an offset), moving straight down at v.
+moving at v along a path at ``incidence_deg`` from the normal (default 0: straight
+down) that brings its lowest point onto the plane of the highest grain top right
+above the impact point (box centre plus an offset).  The run follows the
+projectile's centre of mass (of a sphere: its centre).
 """
 
 from __future__ import annotations
@@ -21,23 +25,23 @@ from .engine import Simulation
 from .io import LEDGER, SERIES, RunRecord, load_target, read_run
 from .material import Material, ParameterError
 from .runloop import RunLoop
-from .state import PROJECTILE, State
+from .state import PROJECTILE, PROJECTILE_GRAIN, State
 
 #: projectile radius in grain radii (docs/model.md §4)
 PROJECTILE_RADIUS_R = 3.0
 
 
-def add_projectile(state: State, material: Material, v: float, offset_R=(0.0, 0.0),
-                   gap_R: float = 0.5, radius_R: float = PROJECTILE_RADIUS_R) -> State:
-    """A new state: the target's grains plus the projectile (last body).
+def path_direction(incidence_deg: float) -> np.ndarray:
+    """Unit vector of the projectile's path: (sin a, 0, -cos a) for the angle a from the normal."""
+    a = math.radians(incidence_deg)
+    return np.array([math.sin(a), 0.0, -math.cos(a)])
 
-    v : impact speed [m/s] (> 0, the projectile moves towards -z)
-    offset_R : lateral offset (x, y) of the impact point from the box centre [R]
-    gap_R : height of the projectile's lowest point above the highest grain top [R]
-    radius_R : projectile radius [R]
-    """
-    if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-        raise ParameterError(f"impact speed v must be a positive speed in m/s, got {v!r}")
+
+def _start_point(state: State, material: Material, offset_R, gap_R: float, lowest_R: float,
+                 incidence_deg: float) -> np.ndarray:
+    """The start of the projectile's centre (of mass) [m]: its lowest point (``lowest_R`` R below
+    the centre) ``gap_R`` R above the highest grain top, on the path that brings that point onto
+    the top's plane right above the impact point (box centre + offset)."""
     R = material.radius
     box = state.box
     ox, oy = (float(o) for o in offset_R)
@@ -46,19 +50,84 @@ def add_projectile(state: State, material: Material, v: float, offset_R=(0.0, 0.
                              f"(half-width {box.lx / 2 / R:g} x {box.ly / 2 / R:g} R)")
     if not (gap_R >= 0 and math.isfinite(gap_R)):
         raise ParameterError(f"gap must be a length >= 0 in R, got {gap_R!r}")
-    rp = radius_R * R
-    mp = material.mass(rp)
     top = float(np.max(state.x[:, 2] + state.radius)) if state.n else box.zhi
-    xp = np.array([[(box.lx / 2 + ox * R) % box.lx, (box.ly / 2 + oy * R) % box.ly, top + gap_R * R + rp]])
+    back = gap_R * R * math.tan(math.radians(incidence_deg))
+    return np.array([(box.lx / 2 + ox * R - back) % box.lx, (box.ly / 2 + oy * R) % box.ly,
+                     top + gap_R * R + lowest_R * R])
+
+
+def _check_speed(v) -> float:
+    if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+        raise ParameterError(f"impact speed v must be a positive speed in m/s, got {v!r}")
+    return float(v)
+
+
+def _with_bodies(state: State, x, v, radius, mass, types, image=None) -> State:
+    """The state with the bodies appended (at rest in rotation, ids after the last; ``image``:
+    their periodic image counts, default 0)."""
+    n = len(x)
+    image = np.zeros((n, 2), np.int32) if image is None else image
     next_id = int(state.ids.max()) + 1 if state.n else 1
     return State(
-        x=np.vstack([state.x, xp]), v=np.vstack([state.v, [[0.0, 0.0, -float(v)]]]),
-        omega=np.vstack([state.omega, np.zeros((1, 3))]),
-        radius=np.append(state.radius, rp), mass=np.append(state.mass, mp),
-        inertia=np.append(state.inertia, 0.4 * mp * rp * rp),
-        ids=np.append(state.ids, next_id), types=np.append(state.types, PROJECTILE),
-        box=box, image=np.vstack([state.image, np.zeros((1, 2), np.int32)]),
-        time=state.time, step=state.step)
+        x=np.vstack([state.x, x]), v=np.vstack([state.v, v]), omega=np.vstack([state.omega, np.zeros((n, 3))]),
+        radius=np.append(state.radius, radius), mass=np.append(state.mass, mass),
+        inertia=np.append(state.inertia, 0.4 * mass * radius * radius),
+        ids=np.append(state.ids, np.arange(next_id, next_id + n)), types=np.append(state.types, types),
+        box=state.box, image=np.vstack([state.image, image]), time=state.time, step=state.step)
+
+
+def add_projectile(state: State, material: Material, v: float, offset_R=(0.0, 0.0),
+                   gap_R: float = 0.5, radius_R: float = PROJECTILE_RADIUS_R,
+                   incidence_deg: float = 0.0) -> State:
+    """A new state: the target's grains plus the solid projectile (last body).
+
+    v : impact speed [m/s] (> 0, along :func:`path_direction`)
+    offset_R : lateral offset (x, y) of the impact point from the box centre [R]
+    gap_R : height of the projectile's lowest point above the highest grain top [R]
+    radius_R : projectile radius [R]
+    incidence_deg : angle of the path from the normal [deg] (0 = straight down)
+    """
+    v = _check_speed(v)
+    rp = radius_R * material.radius
+    mp = material.mass(rp)
+    xp = _start_point(state, material, offset_R, gap_R, radius_R, incidence_deg)
+    return _with_bodies(state, xp[None, :], (v * path_direction(incidence_deg))[None, :], np.array([rp]),
+                        np.array([mp]), np.array([PROJECTILE], np.int32))
+
+
+def add_aggregate_projectile(state: State, material: Material, aggregate, v: float, offset_R=(0.0, 0.0),
+                             gap_R: float = 0.5, incidence_deg: float = 0.0,
+                             rotation: np.ndarray | None = None) -> State:
+    """A new state: the target's grains plus the grains of ``aggregate`` (type 3, ids after the
+    target's), turned by ``rotation`` (3 x 3; None = as given), all moving at v along the path
+    (:func:`add_projectile` for the placement; the lowest grain's bottom is the lowest point)."""
+    v = _check_speed(v)
+    if aggregate.material.radius != material.radius or aggregate.material.gamma != material.gamma:
+        raise ParameterError(f"the projectile aggregate's grains (R = {aggregate.material.radius:g} m, gamma = "
+                             f"{aggregate.material.gamma:g} J/m^2) differ from the target's (R = "
+                             f"{material.radius:g} m, gamma = {material.gamma:g} J/m^2)")
+    R = material.radius
+    x = aggregate.positions - aggregate.positions.mean(axis=0)
+    if rotation is not None:
+        x = x @ np.asarray(rotation, dtype=np.float64).T
+    lowest_R = float(-x[:, 2].min()) / R + 1.0
+    x = x + _start_point(state, material, offset_R, gap_R, lowest_R, incidence_deg)
+    # grains beyond a periodic face are wrapped into the box and keep their image count, so
+    # that the unwrapped aggregate stays whole
+    lengths = np.array([state.box.lx, state.box.ly])
+    image = np.floor(x[:, :2] / lengths).astype(np.int32)
+    x[:, :2] -= image * lengths
+    n = len(x)
+    return _with_bodies(state, x, np.tile(v * path_direction(incidence_deg), (n, 1)), np.full(n, R),
+                        np.full(n, material.mass(R)), np.full(n, PROJECTILE_GRAIN, np.int32), image=image)
+
+
+def projectile_rotation(seed: int) -> np.ndarray:
+    """The rotation of an aggregate projectile for ``seed``: uniform on SO(3), from the first
+    stream spawned by ``numpy.random.SeedSequence(seed)`` (the offset draws use PCG64(seed) itself)."""
+    from .aggregate.ballistic import random_rotation
+
+    return random_rotation(np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed).spawn(1)[0])))
 
 
 # =========================================================================
@@ -71,6 +140,16 @@ def draw_offset(radius_R: float, seed: int) -> tuple[float, float]:
     r = radius_R * math.sqrt(rng.random())
     a = 2 * math.pi * rng.random()
     return (r * math.cos(a), r * math.sin(a))
+
+
+def projectile_radius(state: State, config: ImpactConfig, R: float) -> float:
+    """The projectile's radius [m]: of the solid sphere, or of an aggregate its outer radius (the
+    largest distance of a grain centre from the centre of mass, plus R) in ``state``."""
+    if not config.projectile_file:
+        return config.projectile_radius_R * R
+    x = state.x[state.types == PROJECTILE_GRAIN]
+    x = x - x.mean(axis=0)
+    return float(np.sqrt(np.einsum("ij,ij->i", x, x)).max()) + R
 
 
 class ImpactRun(RunLoop):
@@ -123,23 +202,47 @@ class ImpactRun(RunLoop):
         self.z_bottom = float(np.min(state.x[state.types == 1, 2])) if np.any(state.types == 1) else 0.0
         self.e_projectile0 = None
         self.next_frame_t = 0.0
+        self.projectile_radius = projectile_radius(state, config, R)
 
     # --------------------------------------------------------------- helpers
     def _p(self) -> int:
-        """Index of the projectile (large bodies are kept last)."""
+        """Index of the solid projectile (large bodies are kept last)."""
         return int(self.sim.nlist.large_ids[0])
 
+    @property
+    def aggregate_projectile(self) -> bool:
+        """The projectile is an aggregate of grains (type 3), not one solid body."""
+        return bool(self.config.projectile_file)
+
     def depth_R(self, z: float) -> tuple[float, float]:
-        """Depth of the projectile centre and tip below the original surface [R]."""
-        rp = self.config.projectile_radius_R * self.R
-        return (self.z_surface - z) / self.R, (self.z_surface - (z - rp)) / self.R
+        """Depth of the projectile centre (of mass) and of its tip, the centre less the projectile
+        radius (of an aggregate: its outer radius at the start), below the original surface [R]."""
+        return (self.z_surface - z) / self.R, (self.z_surface - (z - self.projectile_radius)) / self.R
+
+    def projectile_motion(self) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """(centre of mass, unwrapped [m]; its velocity [m/s]; kinetic energy of that motion,
+        M |V|^2 / 2 [J]; mass M [kg]) of the projectile's bodies."""
+        s = self.state
+        if not self.aggregate_projectile:
+            p = self._p()
+            ux = s.x[p, 0] + s.image[p, 0] * s.box.lx
+            uy = s.x[p, 1] + s.image[p, 1] * s.box.ly
+            return np.array([ux, uy, s.x[p, 2]]), s.v[p].copy(), 0.5 * s.mass[p] * float(s.v[p] @ s.v[p]), \
+                float(s.mass[p])
+        sel = s.types == PROJECTILE_GRAIN
+        m = s.mass[sel]
+        M = float(m.sum())
+        u = s.x[sel].copy()
+        u[:, 0] += s.image[sel, 0] * s.box.lx
+        u[:, 1] += s.image[sel, 1] * s.box.ly
+        xc = (m[:, None] * u).sum(axis=0) / M
+        vc = (m[:, None] * s.v[sel]).sum(axis=0) / M
+        return xc, vc, 0.5 * M * float(vc @ vc), M
 
     def _sample(self) -> None:
-        s, p = self.state, self._p()
-        ke = 0.5 * s.mass[p] * float(s.v[p] @ s.v[p])
-        ux = s.x[p, 0] + s.image[p, 0] * s.box.lx
-        uy = s.x[p, 1] + s.image[p, 1] * s.box.ly
-        for k, val in zip(SERIES, (s.time, ux, uy, s.x[p, 2], s.v[p, 0], s.v[p, 1], s.v[p, 2], ke)):
+        s = self.state
+        xc, vc, ke, _ = self.projectile_motion()
+        for k, val in zip(SERIES, (s.time, xc[0], xc[1], xc[2], vc[0], vc[1], vc[2], ke)):
             self.series[k].append(float(val))
 
     def _sample_ledger(self) -> dict:
@@ -170,7 +273,7 @@ class ImpactRun(RunLoop):
                     res["penetration_depth_R"] = res[f"depth_{crit}_R"]
                     res["penetration_depth_tip_R"] = res[f"depth_tip_{crit}_R"]
                     break
-        tip_z = z - cfg.projectile_radius_R * self.R
+        tip_z = z - self.projectile_radius
         if not res["bottom_warning"] and tip_z - self.z_bottom < cfg.bottom_warning_R * self.R:
             res["bottom_warning"] = True
             warnings.warn(f"the projectile tip is within {cfg.bottom_warning_R:g} R of the target's "
@@ -214,8 +317,8 @@ class ImpactRun(RunLoop):
         sim = self.sim
         ck = self.checkpoint(e_projectile0=self.e_projectile0, z_bottom=self.z_bottom)
         extras = {"E_projectile0": self.e_projectile0, "z_surface": self.z_surface, "R": self.R,
-                  "projectile_radius": self.config.projectile_radius_R * self.R,
-                  "projectile_mass": float(self.state.mass[self._p()]), "v0": self.config.v}
+                  "projectile_radius": self.projectile_radius,
+                  "projectile_mass": self.projectile_motion()[3], "v0": self.config.v}
         return RunRecord(config_json=self.config.to_json(), material=self.material, box=self.state.box,
                          dt=sim.dt, z_surface=self.z_surface, timestep_report=sim.timestep_report or {},
                          target_meta=self.target_meta, series=self.series, ledger=self.ledger,
@@ -258,6 +361,7 @@ class ImpactRun(RunLoop):
         run.z_bottom = ck.z_bottom
         run.e_projectile0 = ck.e_projectile0
         run.next_frame_t = ck.next_frame_t
+        run.projectile_radius = float(rec.extras["projectile_radius"])
         sim = Simulation.restore(ck.state, mat, dt=rec.dt, v_max=max(30.0, 2.0 * cfg.v),
                                  skin=cfg.skin_R * mat.radius, quiet_skin=cfg.quiet_skin_R * mat.radius,
                                  skin_large=cfg.skin_large_R * mat.radius, gravity=cfg.gravity,
@@ -295,10 +399,24 @@ def setup_impact(target, config: ImpactConfig, out: str | Path, overwrite: bool 
     mat = config.material_for(tmat)
     if config.random_offset_R > 0:
         config = dataclasses.replace(config, offset_R=draw_offset(config.random_offset_R, config.seed))
-    full = add_projectile(state, mat, config.v, offset_R=config.offset_R, gap_R=config.gap_R,
-                          radius_R=config.projectile_radius_R)
     meta = {"source": source, "params": params,
             "checks": {k: v for k, v in checks.items() if np.isscalar(v) or v is None}}
+    if config.projectile_file:
+        from .aggregate import Aggregate
+
+        if not Path(config.projectile_file).is_file():
+            raise FileNotFoundError(f"projectile_file '{config.projectile_file}' does not exist (an aggregate "
+                                    f"file: granmech aggregate ... -o FILE)")
+        agg = Aggregate.load(config.projectile_file)
+        rot = projectile_rotation(config.seed)
+        full = add_aggregate_projectile(state, mat, agg, config.v, offset_R=config.offset_R, gap_R=config.gap_R,
+                                        incidence_deg=config.incidence_deg, rotation=rot)
+        meta["projectile"] = {"source": str(config.projectile_file), "builder": agg.builder, "n": agg.n,
+                              "params": agg.params, "rotation": rot.tolist(),
+                              "checks": {k: v for k, v in agg.checks.items() if np.isscalar(v) or v is None}}
+    else:
+        full = add_projectile(state, mat, config.v, offset_R=config.offset_R, gap_R=config.gap_R,
+                              radius_R=config.projectile_radius_R, incidence_deg=config.incidence_deg)
     return ImpactRun(full, mat, config, out, target_meta=meta, overwrite=overwrite)
 
 

@@ -22,7 +22,7 @@ array           shape        meaning
 ``mass``        (N,) f8      mass [kg]
 ``inertia``     (N,) f8      moment of inertia (solid sphere, 2/5 m r^2) [kg m^2]
 ``ids``         (N,) i8      stable identifier, 1-based (as in LAMMPS dumps)
-``types``       (N,) i4      1 = grain, 2 = projectile
+``types``       (N,) i4      1 = grain, 2 = projectile, 3 = grain of an aggregate projectile
 ``image``       (N, 2) i4    periodic image counts in x and y (unwrapped x = x + image*L; 0 if open)
 ==============  ==========  ====================================================
 
@@ -40,6 +40,7 @@ from .material import Material, ParameterError
 
 GRAIN = 1
 PROJECTILE = 2
+PROJECTILE_GRAIN = 3
 
 
 @dataclass(frozen=True)

@@ -8,13 +8,15 @@ the grain radius R).  Modules (each imports only those above it):
 * :mod:`.ballistic` -- :func:`bpca`, :func:`bcca`, :func:`bam`
 * :mod:`.ball`      -- compiled growth kernels of the porous sphere
 * :mod:`.sphere`    -- :func:`porous_sphere`
+* :mod:`.by_name`   -- :func:`build_aggregate`: any builder by its name
 """
 
 from .ballistic import bam, bcca, bpca
 from .build import Aggregate, contact_distance
+from .by_name import BUILDER_SIZES, build_aggregate
 from .checks import CONTACT_TOL_R, aggregate_checks, ball_volume_inside, describe, fractal_dimension, \
     shell_filling_factors
 from .sphere import porous_sphere
 
-__all__ = ["Aggregate", "CONTACT_TOL_R", "aggregate_checks", "ball_volume_inside", "bam", "bcca", "bpca",
+__all__ = ["Aggregate", "BUILDER_SIZES", "build_aggregate", "CONTACT_TOL_R", "aggregate_checks", "ball_volume_inside", "bam", "bcca", "bpca",
            "contact_distance", "describe", "fractal_dimension", "porous_sphere", "shell_filling_factors"]

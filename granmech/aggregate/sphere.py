@@ -19,9 +19,10 @@ from .checks import ball_volume_inside
 
 #: Smallest sphere radius accepted [R].
 MIN_RADIUS_R = 4.0
-#: Largest filling factor accepted [-]: below where the growth stalls with max_tries = 100
-#: in the smallest spheres (docs/aggregates.md, "The limit on phi").
-PHI_MAX = 0.30
+#: Largest filling factor accepted [-]: where the growth stalls with max_tries = 100 from
+#: about 15 R (smaller spheres stall lower and raise RuntimeError; docs/aggregates.md,
+#: "The limit on phi").
+PHI_MAX = 0.35
 
 
 def n_grains_for_sphere(radius_R: float, phi: float) -> int:

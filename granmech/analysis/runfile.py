@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io import iter_frames, load_run
-from ..state import PROJECTILE
+from ..state import GRAIN
 from ._geometry import Frame
 from .ejecta import Ejecta
 from .summary import analyze_arrays
@@ -24,13 +24,13 @@ RUN_STOP_KEYS = ("stopped", "t_stop", "stop_criterion", "penetration_depth_R", "
 
 
 def _free_target_mass(run: dict, cfg: dict) -> float | None:
-    """The mass of everything but the projectile [kg] when the target is free (no
+    """The mass of the target's grains [kg] when the target is free (no
     gravity, nothing held: its momentum is what the projectile lost), else None."""
     if cfg.get("gravity", 0.0) != 0.0 or cfg.get("hold_bottom_R", 0.0) != 0.0:
         return None
     first = Frame.coerce(run["first"])
     m = first.masses(run["material"].density)
-    return float(np.sum(m[first.types != PROJECTILE]))
+    return float(np.sum(m[first.types == GRAIN]))
 
 
 def analyze_run(path: str | Path, figures_dir: str | Path | None = None) -> dict:

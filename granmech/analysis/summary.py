@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..material import SILICA, ParameterError
+from ..state import PROJECTILE_GRAIN
 from ._geometry import Frame
 from .compaction import Compaction
 from .crater import Crater
@@ -26,6 +27,7 @@ from .creep import CREEP_KEYS, Creep
 from .ejecta import Ejecta
 from .energy import EnergyBudget
 from .figures import save
+from .projectile import PROJECTILE_KEYS, ProjectileFragments
 from .stopping import Stopping
 
 #: Generation of the analyses' definitions, raised when a default measure changes meaning so
@@ -66,14 +68,23 @@ SUMMARY_KEYS = {
 }
 
 
-def impact_axis(first: Frame, projectile: dict, lx: float, ly: float) -> tuple[float, float]:
-    """The impact axis (x0, y0) [m]: the projectile's position in the first frame, else
-    the first sample of the series' x, y, else the box centre."""
+def impact_axis(first: Frame, projectile: dict, lx: float, ly: float,
+                z_surface: float | None = None, R_p: float = 0.0) -> tuple[float, float]:
+    """The impact axis (x0, y0) [m], vertical: on an oblique path (the series' first velocity
+    has a lateral part), where the straight path of the projectile's lowest point (``R_p`` [m]
+    below the first sample's centre) crosses the original surface ``z_surface``; else the
+    projectile's position in the first frame, else the first sample of the series' x, y,
+    else the box centre."""
+    ser = {k: np.asarray(projectile[k], dtype=float) for k in ("x", "y", "z", "vx", "vy", "vz")
+           if projectile.get(k) is not None and len(projectile[k])}
+    if z_surface is not None and len(ser) == 6 and (ser["vx"][0] or ser["vy"][0]) and ser["vz"][0] < 0:
+        t = (ser["z"][0] - R_p - z_surface) / -ser["vz"][0]
+        return float((ser["x"][0] + ser["vx"][0] * t) % lx), float((ser["y"][0] + ser["vy"][0] * t) % ly)
     p = first.projectile_index
     if p is not None:
         return float(first.x[p, 0] % lx), float(first.x[p, 1] % ly)
-    if "x" in projectile and "y" in projectile and len(projectile["x"]):
-        return float(np.asarray(projectile["x"])[0] % lx), float(np.asarray(projectile["y"])[0] % ly)
+    if "x" in ser and "y" in ser:
+        return float(ser["x"][0] % lx), float(ser["y"][0] % ly)
     return 0.5 * lx, 0.5 * ly
 
 
@@ -105,7 +116,7 @@ def analyze_arrays(projectile: dict, first, last, lx: float, ly: float, z_surfac
     v0 : impact speed [m/s]
     ledger : energy ledger dict (see :mod:`granmech.analysis.energy`), optional
     E_th : stopping threshold [J]
-    axis : impact axis (x0, y0) [m] (default: the projectile in the first frame)
+    axis : impact axis (x0, y0) [m] (default: :func:`impact_axis`)
     figures_dir : if given, every figure is written there; the paths are in ``figures``
     strict : re-raise errors of an analysis (default: record them in ``reasons``)
     stopping, crater, compaction, ejecta, creep : extra keyword options of each analysis
@@ -121,7 +132,7 @@ def analyze_arrays(projectile: dict, first, last, lx: float, ly: float, z_surfac
                             ("m_p", m_p, "kg"), ("v0", v0, "m/s")):
         if not (isinstance(val, (int, float, np.floating)) and math.isfinite(val) and val > 0):
             raise ParameterError(f"{name} must be a positive number in {unit}, got {val!r}")
-    ax = tuple(axis) if axis is not None else impact_axis(first, projectile, lx, ly)
+    ax = tuple(axis) if axis is not None else impact_axis(first, projectile, lx, ly, z_surface, R_p)
     out: dict = {}
     reasons: dict = {}
     figs: dict = {}
@@ -156,6 +167,9 @@ def analyze_arrays(projectile: dict, first, last, lx: float, ly: float, z_surfac
         lambda: Compaction(R, z_surface, comp_radius, **comp).compute(last, first, lx, ly, ax))
     run("ejecta", [k for k in SUMMARY_KEYS if k.startswith("ejecta")],
         lambda: Ejecta(z_surface, R, v0=v0, density=density, **(ejecta or {})).compute(last, lx, ly, initial=first))
+    if first.types is not None and np.any(first.types == PROJECTILE_GRAIN):
+        run("projectile", list(PROJECTILE_KEYS),
+            lambda: ProjectileFragments(R, z_surface).compute(last, lx, ly, initial=first))
     if ledger is None:
         out["energy_balance_residual"] = None
         reasons["energy_balance_residual"] = "no energy ledger given"
@@ -171,7 +185,7 @@ def analyze_arrays(projectile: dict, first, last, lx: float, ly: float, z_surfac
     if figures_dir is not None:
         d = Path(figures_dir)
         names = {"stopping": "stopping", "creep": "creep", "crater": "crater_section", "compaction": "compaction",
-                 "ejecta": "ejecta", "energy": "energy_budget"}
+                 "ejecta": "ejecta", "energy": "energy_budget", "projectile": "projectile_fragments"}
         for name, obj in figs.items():
             try:
                 written.append(save(obj.figure(), d / f"{names[name]}.{figure_format}"))

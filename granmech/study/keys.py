@@ -25,7 +25,7 @@ KEYED_LAYOUT = 1
 #: ImpactConfig fields added since key version 1, with their defaults: a run configuration
 #: leaves them out while they hold the default, so that the runs made before the field
 #: existed keep their keys (a field added with a default that reproduces the earlier runs).
-ADDED_FIELDS = {"frames_after_stop": []}
+ADDED_FIELDS = {"frames_after_stop": [], "projectile_file": "", "incidence_deg": 0.0}
 #: Hex digits of the SHA-256 kept in a key (64 bits).
 KEY_LENGTH = 16
 
@@ -59,6 +59,24 @@ def run_config(target: Mapping[str, Any], impact: Mapping[str, Any]) -> dict:
     fields = {k: v for k, v in cfg.to_dict().items() if ADDED_FIELDS.get(k, ...) != v}
     return {"key_version": KEY_VERSION, "format_version": KEYED_LAYOUT, "kind": "impact",
             "material": mat.to_dict(), "target": dict(target), "impact": fields}
+
+
+def aggregate_config(aggregate: Mapping[str, Any]) -> dict:
+    """The canonical description of a collision's two aggregates: key version, keyed layout,
+    material, the builder's parameters."""
+    return {"key_version": KEY_VERSION, "format_version": KEYED_LAYOUT, "kind": "aggregates",
+            "material": Material(gamma=float(aggregate["gamma"])).to_dict(), "aggregate": dict(aggregate)}
+
+
+def collision_run_config(aggregate: Mapping[str, Any], collision: Mapping[str, Any]) -> dict:
+    """The canonical description of a collision run: the aggregates' parameters + the full
+    CollisionConfig + the run's material."""
+    from ..aggregate_collision import CollisionConfig
+
+    cfg = CollisionConfig.from_dict(dict(collision))
+    mat = cfg.material_for(Material(gamma=float(aggregate["gamma"])))
+    return {"key_version": KEY_VERSION, "format_version": KEYED_LAYOUT, "kind": "collision",
+            "material": mat.to_dict(), "aggregate": dict(aggregate), "collision": cfg.to_dict()}
 
 
 def target_key(target: Mapping[str, Any]) -> str:

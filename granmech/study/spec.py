@@ -15,8 +15,12 @@ from pathlib import Path
 from typing import Any
 
 from ..material import ParameterError
-from .keys import run_config, run_key, target_key
-from .params import TARGET_PARAMS, as_list, check_names, validate_impact, validate_target
+from .keys import aggregate_config, collision_run_config, run_config, run_key, short_hash, target_key
+from .params import AGGREGATE_PARAMS, TARGET_PARAMS, as_list, check_names, validate_aggregate, validate_collision, \
+    validate_impact, validate_target
+
+#: The kinds of sweep: an impact into a target, or a collision of two aggregates.
+KINDS = ("impact", "collision")
 
 
 @dataclass
@@ -30,13 +34,16 @@ class Block:
 
 @dataclass
 class Point:
-    """One run of a sweep: target parameters, the ImpactConfig dict, keys, labels.
+    """One run of a sweep: the bodies' parameters, the run's configuration, keys, labels.
 
-    ``target``: every target parameter (defaults filled in; height_R resolved);
-    ``impact``: ``ImpactConfig.to_dict()``; ``key`` / ``target_key``: the keys
-    of :mod:`granmech.study.keys`; ``block``: the name of the first block that
-    produced it (``blocks``: all of them, when two blocks give the same
-    configuration); ``repeat``: the repeat index (0 when not repeated).
+    Of an impact (``kind`` "impact"): ``target`` holds every target parameter
+    (defaults filled in; height_R resolved) and ``impact`` ``ImpactConfig.to_dict()``.
+    Of a collision (``kind`` "collision"): ``target`` holds the aggregate parameters
+    (also as ``aggregate``) and ``impact`` ``CollisionConfig.to_dict()`` (also as
+    ``collision``).  ``key`` / ``target_key``: the keys of :mod:`granmech.study.keys`
+    (of a collision, ``target_key`` names its pair of aggregates); ``block``: the name
+    of the first block that produced it (``blocks``: all of them, when two blocks give
+    the same configuration); ``repeat``: the repeat index (0 when not repeated).
     """
 
     key: str
@@ -46,9 +53,22 @@ class Point:
     target: dict
     impact: dict
     blocks: tuple = ()
+    kind: str = "impact"
+
+    @property
+    def aggregate(self) -> dict:
+        """The aggregate parameters of a collision point."""
+        return self.target
+
+    @property
+    def collision(self) -> dict:
+        """``CollisionConfig.to_dict()`` of a collision point."""
+        return self.impact
 
     def config(self) -> dict:
         """The full configuration whose hash is the key."""
+        if self.kind == "collision":
+            return collision_run_config(self.target, self.impact)
         return run_config(self.target, self.impact)
 
     def columns(self) -> dict:
@@ -74,12 +94,14 @@ class SweepSpec:
     name : a label (the results table and the report use it)
     run_figures : write every run's analysis figures into ``runs/<key>/figures``
     source : the sweep file it was read from, if any (for messages)
+    kind : "impact" (default) or "collision" (two aggregates, docs/study.md "Collision sweeps")
     """
 
     blocks: list[Block]
     name: str = "sweep"
     run_figures: bool = False
     source: str | None = None
+    kind: str = "impact"
 
     # ---------------------------------------------------------------- parsing
     @classmethod
@@ -93,13 +115,16 @@ class SweepSpec:
         meta = d.get("sweep", {})
         if not isinstance(meta, Mapping):
             raise ParameterError(f"{where}: [sweep] must be a table")
-        bad_meta = sorted(set(meta) - {"name", "run_figures"})
+        bad_meta = sorted(set(meta) - {"name", "run_figures", "kind"})
         if bad_meta:
-            raise ParameterError(f"{where}: unknown [sweep] key(s) {bad_meta}; known: name, run_figures")
+            raise ParameterError(f"{where}: unknown [sweep] key(s) {bad_meta}; known: name, run_figures, kind")
+        kind = meta.get("kind", "impact")
+        if kind not in KINDS:
+            raise ParameterError(f"{where}: [sweep] kind must be one of {', '.join(KINDS)}, got {kind!r}")
         fixed = d.get("fixed", {})
         if not isinstance(fixed, Mapping):
             raise ParameterError(f"{where}: [fixed] must be a table of parameter = value")
-        check_names(fixed, f"{where} [fixed]", grid=False)
+        check_names(fixed, f"{where} [fixed]", grid=False, kind=kind)
         raw = d.get("grid")
         if raw is None:
             raise ParameterError(f"{where}: no [grid] table: the grid is empty (give at least one parameter "
@@ -107,9 +132,9 @@ class SweepSpec:
         tables = [raw] if isinstance(raw, Mapping) else list(raw)
         if not tables:
             raise ParameterError(f"{where}: [[grid]] holds no block: the grid is empty")
-        blocks = [_parse_block(tb, i, len(tables), fixed, where) for i, tb in enumerate(tables)]
+        blocks = [_parse_block(tb, i, len(tables), fixed, where, kind) for i, tb in enumerate(tables)]
         return cls(blocks=blocks, name=str(meta.get("name", Path(source).stem if source else "sweep")),
-                   run_figures=bool(meta.get("run_figures", False)), source=source)
+                   run_figures=bool(meta.get("run_figures", False)), source=source, kind=kind)
 
     @classmethod
     def from_toml(cls, path: str | os.PathLike) -> "SweepSpec":
@@ -129,7 +154,10 @@ class SweepSpec:
 
     def to_dict(self) -> dict:
         """The TOML structure back (``[[grid]]`` blocks with their own ``fixed``)."""
-        return {"sweep": {"name": self.name, "run_figures": self.run_figures},
+        meta = {"name": self.name, "run_figures": self.run_figures}
+        if self.kind != "impact":
+            meta["kind"] = self.kind
+        return {"sweep": meta,
                 "grid": [{"name": b.name, **b.grid, "fixed": dict(b.fixed)} for b in self.blocks]}
 
     # ----------------------------------------------------------------- points
@@ -139,12 +167,15 @@ class SweepSpec:
         Raises :class:`ParameterError` before anything is computed when any
         point is invalid (the message names the block and the parameter).
         """
+        if self.kind not in KINDS:
+            raise ParameterError(f"{self.source or self.name}: kind must be one of {', '.join(KINDS)}, "
+                                 f"got {self.kind!r}")
         out: dict[str, Point] = {}
         for block in self.blocks:
             names = list(block.grid)
             for combo in itertools.product(*(block.grid[k] for k in names)):
                 values = {**block.fixed, **dict(zip(names, combo))}
-                for p in _expand(values, block.name, self.source or self.name):
+                for p in _expand(values, block.name, self.source or self.name, self.kind):
                     if p.key in out:
                         old = out[p.key]
                         if block.name not in old.blocks:
@@ -156,7 +187,7 @@ class SweepSpec:
         return list(out.values())
 
 
-def _parse_block(tb: Any, i: int, n: int, fixed: Mapping[str, Any], where: str) -> Block:
+def _parse_block(tb: Any, i: int, n: int, fixed: Mapping[str, Any], where: str, kind: str) -> Block:
     """Grid table number ``i`` of ``n`` -> a Block (its ``fixed`` merged over the file's)."""
     if not isinstance(tb, Mapping):
         raise ParameterError(f"{where}: grid block {i} must be a table")
@@ -168,15 +199,15 @@ def _parse_block(tb: Any, i: int, n: int, fixed: Mapping[str, Any], where: str) 
     bw = f"{where} [grid '{name}']"
     if not tb:
         raise ParameterError(f"{bw}: the grid is empty (no parameter with a list of values)")
-    check_names(tb, bw, grid=True)
-    check_names(bfixed, f"{bw} fixed", grid=False)
+    check_names(tb, bw, grid=True, kind=kind)
+    check_names(bfixed, f"{bw} fixed", grid=False, kind=kind)
     both = sorted(set(tb) & (set(bfixed) | set(fixed)))
     if both:
         raise ParameterError(f"{bw}: parameter(s) {both} given both in the grid and as fixed values")
     return Block(name=name, grid={k: as_list(k, v, bw) for k, v in tb.items()}, fixed={**fixed, **bfixed})
 
 
-def _expand(values: dict, block: str, where: str) -> list[Point]:
+def _expand(values: dict, block: str, where: str, kind: str = "impact") -> list[Point]:
     """One grid combination -> its points (one per repeat), validated."""
     bw = f"{where} [grid '{block}']"
     values = dict(values)
@@ -185,11 +216,13 @@ def _expand(values: dict, block: str, where: str) -> list[Point]:
         seeds = [None]
     else:
         if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 1:
-            raise ParameterError(f"{bw}: repeat must be an integer >= 1 (number of repeated impacts), "
+            raise ParameterError(f"{bw}: repeat must be an integer >= 1 (number of repeated {kind}s), "
                                  f"got {repeat!r}")
         if "seed" in values:
             raise ParameterError(f"{bw}: give either repeat (seeds 0 .. repeat-1) or seed, not both")
         seeds = list(range(repeat))
+    if kind == "collision":
+        return _expand_collision(values, seeds, block, bw)
     target = validate_target({k: values.pop(k) for k in TARGET_PARAMS if k in values}, bw)
     points = []
     for i, seed in enumerate(seeds):
@@ -199,4 +232,20 @@ def _expand(values: dict, block: str, where: str) -> list[Point]:
         cfg = validate_impact(impact, target, bw)
         points.append(Point(key=run_key(target, cfg), target_key=target_key(target), block=block, repeat=i,
                             target=target, impact=cfg, blocks=(block,)))
+    return points
+
+
+def _expand_collision(values: dict, seeds: list, block: str, bw: str) -> list[Point]:
+    """A collision grid combination -> its points (one per orientation seed), validated."""
+    aggregate = validate_aggregate({k: values.pop(k) for k in AGGREGATE_PARAMS if k in values}, bw)
+    pair_key = short_hash(aggregate_config(aggregate))
+    points = []
+    for i, seed in enumerate(seeds):
+        collision = dict(values)
+        if seed is not None:
+            collision["seed"] = seed
+        cfg = validate_collision(collision, aggregate, bw)
+        key = short_hash(collision_run_config(aggregate, cfg))
+        points.append(Point(key=key, target_key=pair_key, block=block, repeat=i, target=aggregate, impact=cfg,
+                            blocks=(block,), kind="collision"))
     return points

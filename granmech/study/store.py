@@ -26,6 +26,12 @@ def target_path(out_dir: str | os.PathLike, point: Point) -> Path:
     return Path(out_dir) / "targets" / f"{point.target_key}.h5"
 
 
+def aggregate_paths(out_dir: str | os.PathLike, point: Point) -> tuple[Path, Path]:
+    """``DIR/aggregates/<pair-key>_0.h5`` and ``_1.h5``: the two aggregates of a collision point."""
+    d = Path(out_dir) / "aggregates"
+    return d / f"{point.target_key}_0.h5", d / f"{point.target_key}_1.h5"
+
+
 def run_dir(out_dir: str | os.PathLike, point: Point) -> Path:
     """``DIR/runs/<key>``: the directory of the point's run, configuration, analysis and log."""
     return Path(out_dir) / "runs" / point.key
@@ -118,13 +124,15 @@ def ensure_config(d: Path, point: Point) -> dict:
 
 
 def prepare_sweep_dir(out_dir: str | os.PathLike, spec: SweepSpec, points: list[Point]) -> Path:
-    """Create ``DIR``, ``DIR/runs``, ``DIR/targets`` and (re)write ``DIR/spec.json``; the absolute DIR."""
+    """Create ``DIR``, ``DIR/runs``, ``DIR/targets`` (of a collision sweep: ``DIR/aggregates``)
+    and (re)write ``DIR/spec.json``; the absolute DIR."""
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
     (out / "runs").mkdir(exist_ok=True)
-    (out / "targets").mkdir(exist_ok=True)
-    write_json(out / "spec.json", {"spec": spec.to_dict(), "source": spec.source,
-                                   "points": [{"key": p.key, "target_key": p.target_key, "block": p.block,
+    bodies, run = ("aggregate", "collision") if spec.kind == "collision" else ("target", "impact")
+    (out / ("aggregates" if spec.kind == "collision" else "targets")).mkdir(exist_ok=True)
+    write_json(out / "spec.json", {"spec": spec.to_dict(), "source": spec.source, "kind": spec.kind,
+                                   "points": [{"key": p.key, f"{bodies}_key": p.target_key, "block": p.block,
                                                "blocks": list(p.blocks), "repeat": p.repeat,
-                                               "target": p.target, "impact": p.impact} for p in points]})
+                                               bodies: p.target, run: p.impact} for p in points]})
     return out

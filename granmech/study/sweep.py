@@ -12,6 +12,7 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from .executors import check_executor, run_dask, run_serial
+from .outcomes import outcome_figures
 from .spec import SweepSpec
 from .store import load_record, prepare_sweep_dir, run_dir
 from .table import record_row, results_table, write_results
@@ -39,7 +40,8 @@ def run_sweep(spec: "SweepSpec | str | os.PathLike", out_dir: str | os.PathLike,
         this process, no Dask; not with ``scheduler`` or ``workers`` > 1)
 
     Returns the results DataFrame (one row per point, in the sweep's order),
-    also written as ``results.csv`` and ``results.parquet``; ``df.attrs["wall_s"]``
+    also written as ``results.csv`` and ``results.parquet`` (a collision sweep also writes
+    ``outcomes/``: :func:`~granmech.study.outcomes.outcome_figures`); ``df.attrs["wall_s"]``
     is the time spent on the missing points [s].  Points whose task failed (with
     Dask: after the retries) have ``status = "failed"``, ``error`` and ``traceback``.
     """
@@ -79,4 +81,6 @@ def run_sweep(spec: "SweepSpec | str | os.PathLike", out_dir: str | os.PathLike,
     df = results_table([rows[p.key] for p in points])
     df.attrs["wall_s"] = time.perf_counter() - t0
     write_results(df, out)
+    if spec.kind == "collision" and "collision_class" in df:
+        outcome_figures(df, out / "outcomes")
     return df

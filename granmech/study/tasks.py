@@ -16,9 +16,10 @@ from pathlib import Path
 from .. import __version__
 from ..config import ImpactConfig
 from ..io import read_config, run_state
-from .keys import target_config, target_material
+from .keys import aggregate_config, target_config, target_material
 from .spec import Point
-from .store import ensure_config, file_lock, load_record, log_attempt, now_utc, run_dir, target_path, write_json
+from .store import aggregate_paths, ensure_config, file_lock, load_record, log_attempt, now_utc, run_dir, \
+    target_path, write_json
 from .table import record_row
 
 #: The attempts.log event of each way a run starts.
@@ -48,6 +49,31 @@ def ensure_target(point: Point, out_dir: str | os.PathLike) -> Path:
     return path
 
 
+def ensure_aggregates(point: Point, out_dir: str | os.PathLike) -> tuple[Path, Path]:
+    """The two aggregate files of a collision point (aggregate 0 built with ``aggregate_seed``,
+    aggregate 1 with ``aggregate_seed + 1``): reused when they exist, else built once (locked, atomic)."""
+    from ..aggregate import BUILDER_SIZES, build_aggregate
+    from ..material import Material
+
+    paths = aggregate_paths(out_dir, point)
+    if all(p.exists() for p in paths):
+        return paths
+    paths[0].parent.mkdir(parents=True, exist_ok=True)
+    with file_lock(paths[0].parent / f".{point.target_key}.lock"):
+        a = point.aggregate
+        mat = Material(gamma=a["gamma"])
+        for i, path in enumerate(paths):
+            if not path.exists():
+                agg = build_aggregate(a["builder"], mat, a["aggregate_seed"] + i,
+                                      **{k: a[k] for k in BUILDER_SIZES[a["builder"]]})
+                agg.params["study_aggregate_key"] = point.target_key
+                agg.save(path)
+        json_path = paths[0].parent / f"{point.target_key}.json"
+        if not json_path.exists():
+            write_json(json_path, aggregate_config(a))
+    return paths
+
+
 def _used_offset(path: Path) -> tuple:
     """The impact offset (x, y) [R] the run used (drawn when ``random_offset_R`` > 0)."""
     off = read_config(path).get("offset_R", [None, None])
@@ -58,6 +84,9 @@ def _open_run(point: Point, out_dir: Path, d: Path):
     """(run or None, status) for ``d/run.h5``: resumed, only to analyse, or set up anew."""
     from ..impact import ImpactRun, setup_impact
 
+    from ..aggregate_collision import CollisionConfig, CollisionRun, setup_collision
+
+    collision = point.kind == "collision"
     rp = d / "run.h5"
     if rp.exists():
         state = run_state(rp)
@@ -65,14 +94,28 @@ def _open_run(point: Point, out_dir: Path, d: Path):
             return None, "analysed"
         if state == "incomplete":
             try:
-                return ImpactRun.resume(rp), "resumed"
+                return (CollisionRun if collision else ImpactRun).resume(rp), "resumed"
             except (ValueError, KeyError, OSError) as exc:
                 log_attempt(d, f"resume-failed ({type(exc).__name__}: {exc}); restarting")
         else:
             log_attempt(d, "unreadable run.h5; restarting")
         rp.unlink()
+    if collision:
+        a, b = ensure_aggregates(point, out_dir)
+        return setup_collision(a, b, CollisionConfig.from_dict(point.collision), rp), "ran"
     tpath = ensure_target(point, out_dir)
     return setup_impact(tpath, ImpactConfig.from_dict(point.impact), rp), "ran"
+
+
+def analyzer(point: Point) -> Callable:
+    """The analysis of a point's run file: ``f(run_path, figures_dir=None) -> dict``."""
+    if point.kind == "collision":
+        from ..aggregate_collision import analyze_collision
+
+        return lambda rp, figures_dir=None: analyze_collision(rp, figures=figures_dir)
+    from ..analysis.runfile import analyze_run
+
+    return analyze_run
 
 
 def is_current(d: Path) -> bool:
@@ -120,9 +163,9 @@ def run_point(point: Point, out_dir: str | os.PathLike, *, threads: int | None =
     with file_lock(d / ".lock"):
         if is_current(d):  # another task finished it while we waited
             return record_row(load_record(d), status="cached")
-        from ..analysis.runfile import analyze_run
         from ..analysis.summary import ANALYSIS_VERSION
 
+        analyze_run = analyzer(point)
         if aj.exists():
             return _reanalyse(d, load_record(d), analyze_run, run_figures)
         import numba
@@ -139,16 +182,17 @@ def run_point(point: Point, out_dir: str | os.PathLike, *, threads: int | None =
             if run is not None:
                 run.run(progress=progress)
             analysis = analyze_run(rp, figures_dir=(d / "figures") if run_figures else None)
-        ox, oy = _used_offset(rp)
         rec = {
             "key": point.key, "target_key": point.target_key, "status": status, "columns": point.columns(),
-            "config": config, "offset_used_x_R": ox, "offset_used_y_R": oy,
+            "config": config,
             "task_wall_s": time.perf_counter() - t0, "task_cpu_s": time.process_time() - c0,
             "threads": numba.get_num_threads(), "host": socket.gethostname(), "pid": os.getpid(),
             "code_version": __version__, "analysis_version": ANALYSIS_VERSION, "finished": now_utc(),
             "run_warnings": sorted({str(w.message) for w in caught}),
             "analysis": analysis,
         }
+        if point.kind == "impact":
+            rec["offset_used_x_R"], rec["offset_used_y_R"] = _used_offset(rp)
         write_json(aj, rec, overwrite=False)
         log_attempt(d, "done")
     return record_row(rec)
