@@ -229,3 +229,21 @@ def test_bad_projectile_inputs(files, tmp_path):
         add_aggregate_projectile(state, MAT, other, 1.0)
     with pytest.raises(ParameterError, match="projectile_file is not a sweep parameter"):
         SweepSpec.from_dict({"fixed": {"phi": 0.3, "projectile_file": str(aggfile)}, "grid": {"v": [1.0]}}).points()
+
+
+def test_cli_impact_with_an_aggregate_on_an_oblique_path(files, tmp_path):
+    from typer.testing import CliRunner
+
+    from granmech.cli import app
+
+    target, aggfile, _ = files
+    out = tmp_path / "cli.h5"
+    r = CliRunner().invoke(app, ["impact", str(target), "--v", "5", "--projectile", str(aggfile), "--incidence",
+                                 "30", "--seed", "2", "--t-max", "1e-7", "-o", str(out), "-q"])
+    assert r.exit_code == 0, r.output
+    cfg = gio.read_config(out)
+    assert cfg["projectile_file"] == str(aggfile) and cfg["incidence_deg"] == 30.0 and cfg["seed"] == 2
+    first = gio.load_run(out)["first"]
+    assert int(np.sum(first.types == PROJECTILE_GRAIN)) == 24
+    r = CliRunner().invoke(app, ["impact", "--resume", str(out), "--incidence", "10"])
+    assert r.exit_code != 0 and "--incidence" in r.output
