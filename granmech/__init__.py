@@ -27,12 +27,15 @@ aggregate         the aggregate builders (bpca, bcca, bam, porous_sphere) and th
 CollisionConfig   every parameter of an aggregate collision, validated
 AggregateCollision  two aggregates collided at speed v, impact parameter b: run, resume, analyse
 ImpactConfig      every parameter of an impact run, validated
-Impact            one impact experiment: run, resume, analyse
+Impact            one impact experiment (a solid or an aggregate projectile, normal or
+                  oblique): run, resume, analyse
 ImpactRun         the impact's engine-level object (series, ledger, checkpoints)
 Analysis          every measurement of one run, read like a dict
 analyze           the Analysis of an impact run file
-Sweep             a sweep over targets and impacts (a TOML file or a dict)
+Sweep             a sweep over targets and impacts, or over aggregate collisions (a TOML file or a dict)
 run_sweep         run a sweep's missing points, serially or on Dask; the results table
+outcome_table     the outcome classes of a collision sweep's table, with binomial intervals
+outcome_figures   the outcome map and the figures of a collision sweep
 io                the file format: targets, runs, frames, LAMMPS dumps
 analysis          the analyses as objects (Stopping, Creep, Crater, Compaction, Ejecta, ...)
 collide           two-body collisions: restitution, contact time, sticking velocity
@@ -66,6 +69,7 @@ _PUBLIC = {
     "Impact": ("experiments", "Impact"), "analyze": ("experiments", "analyze"),
     "Analysis": ("analysis.result", "Analysis"),
     "Sweep": ("study", "SweepSpec"), "run_sweep": ("study", "run_sweep"),
+    "outcome_table": ("study", "outcome_table"), "outcome_figures": ("study", "outcome_figures"),
 }
 _MODULES = ("io", "analysis", "collide", "aggregate")
 

@@ -478,6 +478,12 @@ def collide_aggregates(first: Optional[Path] = typer.Argument(None, help="aggreg
                        t_max: Optional[float] = typer.Option(None, "--t-max", help="hard cap of simulated time [s]"),
                        window: Optional[float] = typer.Option(None, "--window",
                                                               help="end rule: clusters unchanged over this time [s]"),
+                       window_crossings: Optional[float] = typer.Option(
+                           None, "--window-crossings", help="end rule: the window is at least this many crossing "
+                                                            "times (r1 + r2) / v"),
+                       settle_fraction: Optional[float] = typer.Option(
+                           None, "--settle-fraction", help="end rule: follow the two largest clusters, each "
+                                                           "within this fraction of all grains"),
                        out: Optional[Path] = typer.Option(None, "-o", "--output", help="run HDF5 file"),
                        resume: Optional[Path] = typer.Option(None, "--resume", help="continue a killed run"),
                        overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing run file"),
@@ -495,7 +501,8 @@ def collide_aggregates(first: Optional[Path] = typer.Argument(None, help="aggreg
             _fail("--v (relative speed in m/s) is required")
         if out is None:
             _fail("-o/--output (the run file) is required")
-        opts = {k: val for k, val in (("t_max", t_max), ("window", window)) if val is not None}
+        opts = {k: val for k, val in (("t_max", t_max), ("window", window), ("window_crossings", window_crossings),
+                                      ("settle_fraction", settle_fraction)) if val is not None}
         run = AggregateCollision(first, second, v=v, b_frac=b, seed=seed, out=out, overwrite=overwrite, **opts)
     run.run(progress=not quiet)
     res = run.analyze()

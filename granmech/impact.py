@@ -147,7 +147,9 @@ def projectile_radius(state: State, config: ImpactConfig, R: float) -> float:
     largest distance of a grain centre from the centre of mass, plus R) in ``state``."""
     if not config.projectile_file:
         return config.projectile_radius_R * R
-    x = state.x[state.types == PROJECTILE_GRAIN]
+    sel = state.types == PROJECTILE_GRAIN
+    x = state.x[sel].copy()
+    x[:, :2] += state.image[sel] * np.array([state.box.lx, state.box.ly])
     x = x - x.mean(axis=0)
     return float(np.sqrt(np.einsum("ij,ij->i", x, x)).max()) + R
 

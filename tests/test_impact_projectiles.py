@@ -20,7 +20,7 @@ from granmech.analysis.summary import impact_axis
 from granmech.analysis._geometry import Frame
 from granmech.config import ImpactConfig
 from granmech.impact import (ImpactRun, add_aggregate_projectile, add_projectile, path_direction,
-                             projectile_rotation, setup_impact)
+                             projectile_radius, projectile_rotation, setup_impact)
 from granmech.material import Material, ParameterError
 from granmech.state import GRAIN, PROJECTILE, PROJECTILE_GRAIN
 from granmech.study import SweepSpec
@@ -88,6 +88,9 @@ def test_aggregate_projectile_placed_whole_rotated_and_moving(files):
     expect = (agg.positions - agg.positions.mean(axis=0)) @ rot.T
     d = u - u.mean(axis=0)
     np.testing.assert_allclose(d, expect, rtol=0, atol=1e-15)       # rigidly turned, whole
+    # the radius the run uses for the tip: the outer radius, largest centre distance + R
+    r_out = float(np.linalg.norm(d, axis=1).max()) + R
+    assert projectile_radius(full, ImpactConfig(projectile_file="a.h5"), R) == pytest.approx(r_out, rel=1e-12)
     a = math.radians(angle)
     np.testing.assert_allclose(full.v[sel], np.tile(v * np.array([math.sin(a), 0, -math.cos(a)]), (agg.n, 1)),
                                atol=1e-12)

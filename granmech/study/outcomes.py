@@ -74,6 +74,19 @@ def outcome_table(df, by: list[str] | None = None, z: float = 1.0):
     return pd.DataFrame(rows)
 
 
+def _speed_axis(ax, speeds) -> None:
+    """A log axis of speeds ticked at the speeds of the table, in plain numbers."""
+    from matplotlib.ticker import NullFormatter, NullLocator
+
+    ax.set_xscale("log")
+    vs = sorted({float(v) for v in speeds})
+    ax.xaxis.set_minor_locator(NullLocator())
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.set_xticks(vs, [f"{v:g}" for v in vs])
+    ax.set_xlim(vs[0] / 1.35, vs[-1] * 1.35)
+    ax.set_xlabel("relative speed v [m/s]")
+
+
 def _panels(df) -> list[tuple[str, object]]:
     """(title, sub-table) per combination of the varying aggregate parameters."""
     cols = group_columns(df)
@@ -102,14 +115,14 @@ def outcome_map_figure(df):
                     ax.scatter(v * 10 ** dx, b, s=28, color=CLASS_COLORS[c], edgecolor="k", linewidth=0.4)
                 else:
                     ax.scatter(v * 10 ** dx, b, s=28, color="0.5", marker="x", linewidth=0.8)
-        ax.set_xscale("log")
-        ax.set_xlabel("relative speed v [m/s]")
-        ax.set_ylabel("impact parameter b / (r_0 + r_1)")
-        ax.set_ylim(-0.1, 1.0)
+        _speed_axis(ax, g["v"])
+        ax.set_yticks(sorted({float(b) for b in g["b"]}))
+        ax.set_ylim(-0.1, 1.2)
         ax.set_title(title)
+    axes[0][0].set_ylabel("impact parameter b / (r_0 + r_1)")
     for c in CLASSES:
         axes[0][0].scatter([], [], s=28, color=CLASS_COLORS[c], edgecolor="k", linewidth=0.4, label=c)
-    axes[0][0].legend(loc="upper left", fontsize=7)
+    axes[0][0].legend(loc="upper center", ncol=3, fontsize=7, handletextpad=0.2, columnspacing=0.8)
     return fig
 
 
@@ -120,7 +133,7 @@ def outcome_fraction_figure(df, z: float = 1.0):
 
     panels = _panels(df)
     bs = sorted(df["b"].unique())
-    fig, axes = new_figure(len(panels), len(bs), width=3.0 * len(bs), height=2.6 * len(panels), squeeze=False)
+    fig, axes = new_figure(len(panels), len(bs), width=3.9 * len(bs), height=2.8 * len(panels), squeeze=False)
     for r, (title, g) in enumerate(panels):
         t = outcome_table(g, by=["b", "v"], z=z)
         for col, b in enumerate(bs):
@@ -130,12 +143,12 @@ def outcome_fraction_figure(df, z: float = 1.0):
                 f = tb[f"f_{c}"].to_numpy()
                 err = np.vstack([f - tb[f"f_{c}_lo"].to_numpy(), tb[f"f_{c}_hi"].to_numpy() - f])
                 ax.errorbar(x, f, yerr=err, marker="o", color=CLASS_COLORS[c], capsize=2, label=c)
-            ax.set_xscale("log")
+            _speed_axis(ax, g["v"])
             ax.set_ylim(-0.05, 1.05)
-            ax.set_xlabel("v [m/s]")
-            ax.set_ylabel("fraction of runs")
             ax.set_title(f"{title}{', ' if title else ''}b = {b:g}")
+        axes[r][0].set_ylabel("fraction of runs (68 % interval)")
     axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
     return fig
 
 
@@ -153,11 +166,11 @@ def _per_b_figure(df, column: str, ylabel: str, reference: str | None = None):
         if reference is not None and reference in g:
             ref = float(np.nanmean(g[reference].astype(float)))
             ax.axhline(ref, color="0.4", ls="--", lw=0.8, label="initial aggregate")
-        ax.set_xscale("log")
-        ax.set_xlabel("v [m/s]")
-        ax.set_ylabel(ylabel)
+        _speed_axis(ax, g["v"])
         ax.set_title(title)
         ax.legend(fontsize=7)
+    axes[0][0].set_ylabel(ylabel)
+    fig.tight_layout()
     return fig
 
 
