@@ -67,6 +67,19 @@ def save(fig: Figure, path: str | os.PathLike, dpi: int = 150) -> str:
     return str(p)
 
 
+def log_ticks_at(ax, values, axis: str = "x") -> None:
+    """A log axis ticked at ``values`` only, in plain numbers (no minor ticks), with a margin."""
+    from matplotlib.ticker import NullFormatter, NullLocator
+
+    vs = sorted({float(v) for v in values})
+    getattr(ax, f"set_{axis}scale")("log")
+    a = getattr(ax, f"{axis}axis")
+    a.set_minor_locator(NullLocator())
+    a.set_minor_formatter(NullFormatter())
+    getattr(ax, f"set_{axis}ticks")(vs, [f"{v:g}" for v in vs])
+    getattr(ax, f"set_{axis}lim")(vs[0] / 1.35, vs[-1] * 1.35)
+
+
 def note(ax, text: str) -> None:
     """Write a message in the middle of an empty axes (e.g. 'no ejecta')."""
     ax.text(0.5, 0.5, text, transform=ax.transAxes, ha="center", va="center", fontsize=9, color="0.4")

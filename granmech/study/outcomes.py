@@ -75,15 +75,9 @@ def outcome_table(df, by: list[str] | None = None, z: float = 1.0):
 
 
 def _speed_axis(ax, speeds) -> None:
-    """A log axis of speeds ticked at the speeds of the table, in plain numbers."""
-    from matplotlib.ticker import NullFormatter, NullLocator
+    from ..analysis.figures import log_ticks_at
 
-    ax.set_xscale("log")
-    vs = sorted({float(v) for v in speeds})
-    ax.xaxis.set_minor_locator(NullLocator())
-    ax.xaxis.set_minor_formatter(NullFormatter())
-    ax.set_xticks(vs, [f"{v:g}" for v in vs])
-    ax.set_xlim(vs[0] / 1.35, vs[-1] * 1.35)
+    log_ticks_at(ax, speeds)
     ax.set_xlabel("relative speed v [m/s]")
 
 
