@@ -473,8 +473,10 @@ def impact(target_file: Optional[Path] = typer.Argument(None, help="target HDF5 
 def collide_aggregates(first: Optional[Path] = typer.Argument(None, help="aggregate HDF5 file (granmech aggregate)"),
                        second: Optional[Path] = typer.Argument(None, help="the other aggregate file"),
                        v: Optional[float] = typer.Option(None, "--v", help="relative speed [m/s]"),
-                       b: float = typer.Option(0.0, "--b", help="impact parameter / (r1 + r2), 0..1"),
-                       seed: int = typer.Option(0, "--seed", help="seed of the random orientations"),
+                       b: Optional[float] = typer.Option(None, "--b",
+                                                         help="impact parameter / (r1 + r2), 0..1 (default 0)"),
+                       seed: Optional[int] = typer.Option(None, "--seed",
+                                                          help="seed of the random orientations (default 0)"),
                        t_max: Optional[float] = typer.Option(None, "--t-max", help="hard cap of simulated time [s]"),
                        window: Optional[float] = typer.Option(None, "--window",
                                                               help="end rule: clusters unchanged over this time [s]"),
@@ -493,6 +495,12 @@ def collide_aggregates(first: Optional[Path] = typer.Argument(None, help="aggreg
     from .aggregate_collision import AggregateCollision
 
     if resume is not None:
+        given = [flag for flag, val in (("A", first), ("B", second), ("--v", v), ("--b", b), ("--seed", seed),
+                                        ("--t-max", t_max), ("--window", window),
+                                        ("--window-crossings", window_crossings),
+                                        ("--settle-fraction", settle_fraction)) if val is not None]
+        if given:
+            _fail(f"--resume continues a collision as it was configured; {', '.join(given)} would change it")
         run = AggregateCollision.resume(resume)
     else:
         if first is None or second is None:
@@ -503,7 +511,8 @@ def collide_aggregates(first: Optional[Path] = typer.Argument(None, help="aggreg
             _fail("-o/--output (the run file) is required")
         opts = {k: val for k, val in (("t_max", t_max), ("window", window), ("window_crossings", window_crossings),
                                       ("settle_fraction", settle_fraction)) if val is not None}
-        run = AggregateCollision(first, second, v=v, b_frac=b, seed=seed, out=out, overwrite=overwrite, **opts)
+        run = AggregateCollision(first, second, v=v, b_frac=0.0 if b is None else b, seed=0 if seed is None else seed,
+                                 out=out, overwrite=overwrite, **opts)
     run.run(progress=not quiet)
     res = run.analyze()
     if json_out:

@@ -447,3 +447,7 @@ def test_cli_collides_two_aggregate_files_and_analyze_reads_the_outcome(tmp_path
     assert res["collision_n_grains"] == 64 and res["end_reason"] == "t_max"
     r = cli.invoke(app, ["collide-aggregates", str(tmp_path / "a.h5"), "-o", str(out)])
     assert r.exit_code == 2 and "two aggregate files" in r.output
+    # a resumed collision keeps its configuration: flags that would change it are refused
+    for flags in (["--v", "2"], ["--b", "0.5"], ["--seed", "0"], ["--window", "1e-6"], ["--settle-fraction", "0.1"]):
+        r = cli.invoke(app, ["collide-aggregates", "--resume", str(out), *flags])
+        assert r.exit_code == 2 and flags[0] in r.output and "as it was configured" in r.output

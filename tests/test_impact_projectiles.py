@@ -159,6 +159,9 @@ def test_aggregate_run_file_analysis_and_resume(agg_run, files, tmp_path):
     assert a["projectile_phi_c_initial"] is not None
     with gio.open_run(out, kind="impact") as f:
         assert json.loads(f["target"].attrs["projectile"])["n"] == 24
+    from granmech.io.info import file_info
+
+    assert file_info(out)["n_by_type"] == {"grain": a["n_grains"], "projectile": 0, "projectile_grain": 24}
     # killed and resumed: bit for bit
     killed = tmp_path / "killed.h5"
     r2 = setup_impact(files[0], cfg, killed)

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from ..state import GRAIN, PROJECTILE
+from ..state import GRAIN, PROJECTILE, PROJECTILE_GRAIN
 from .layout import frame_names, frame_steps, frame_times, frames_group, open_run
 from .values import jsonable, list_as_array, py_value, read_dict_attrs
 
@@ -69,7 +69,9 @@ def file_info(path: str | os.PathLike) -> dict:
             info["n_bodies"] = int(len(types))
             info["n_by_type"] = {"grain": int(np.count_nonzero(types == GRAIN)),
                                  "projectile": int(np.count_nonzero(types == PROJECTILE))}
-            other = int(len(types) - info["n_by_type"]["grain"] - info["n_by_type"]["projectile"])
+            if np.any(types == PROJECTILE_GRAIN):
+                info["n_by_type"]["projectile_grain"] = int(np.count_nonzero(types == PROJECTILE_GRAIN))
+            other = int(len(types) - sum(info["n_by_type"].values()))
             if other:
                 info["n_by_type"]["other"] = other
             info["time"] = float(last.attrs["time"])
