@@ -25,7 +25,9 @@ build_target      grow a porous target of filling factor phi
 Aggregate         a dust aggregate of equal grains; Aggregate.save / Aggregate.load
 aggregate         the aggregate builders (bpca, bcca, bam, porous_sphere) and their checks
 CollisionConfig   every parameter of an aggregate collision, validated
-AggregateCollision  two aggregates collided at speed v, impact parameter b: run, resume, analyse
+AggregateCollision  two aggregates (or an aggregate and a SolidSphere) collided at speed v,
+                  impact parameter b: run, resume, analyse
+SolidSphere       a solid sphere of radius radius_R R as the second body of a collision
 ImpactConfig      every parameter of an impact run, validated
 Impact            one impact experiment (a solid or an aggregate projectile, normal or
                   oblique): run, resume, analyse
@@ -64,6 +66,7 @@ _PUBLIC = {
     "Aggregate": ("aggregate", "Aggregate"),
     "CollisionConfig": ("aggregate_collision", "CollisionConfig"),
     "AggregateCollision": ("aggregate_collision", "AggregateCollision"),
+    "SolidSphere": ("aggregate_collision", "SolidSphere"),
     "ImpactConfig": ("config", "ImpactConfig"),
     "ImpactRun": ("impact", "ImpactRun"),
     "Impact": ("experiments", "Impact"), "analyze": ("experiments", "analyze"),

@@ -22,8 +22,11 @@ the time the bodies need to pass each other ballistically, if that comes first),
 two largest clusters, each allowed to move by f N.  The run file (kind
 "collision") holds everything; a run killed at any time continues bit for bit.
 
+The second body may be a :class:`SolidSphere` instead of an aggregate (outcome:
+:func:`sphere_outcome`).
+
 Engine level: :class:`CollisionConfig`, :func:`setup_collision`, :class:`CollisionRun`.
-User level: :class:`AggregateCollision`, :func:`analyze_collision`.
+User level: :class:`AggregateCollision`, :class:`SolidSphere`, :func:`analyze_collision`.
 """
 
 from __future__ import annotations
@@ -49,7 +52,7 @@ from .io import RunRecord, load_run, open_run, read_run
 from .io.values import py_value
 from .material import Material, ParameterError
 from .runloop import Experiment, RunLoop
-from .state import GRAIN, Box, State
+from .state import GRAIN, PROJECTILE, Box, State
 from .timestep import V_MAX_DEFAULT, default_timestep
 
 #: columns of the cluster series: name -> unit
@@ -211,42 +214,61 @@ def outer_radius(x: np.ndarray, R: float) -> float:
     return float(np.sqrt(np.einsum("ij,ij->i", d, d)).max()) + R
 
 
-def approach_distance(x0: np.ndarray, x1: np.ndarray, R: float) -> float | None:
-    """How far [m] body 1 (centres x1) must move along -x, rigidly, until a grain of it
-    touches one of body 0 (centre distance 2R): min over the pairs whose centres are
-    less than 2R apart across x of (x1 - x0) - sqrt(4R^2 - rho^2).  None when no pair
-    meets (the bodies miss each other)."""
+def approach_distance(x0: np.ndarray, x1: np.ndarray, R: float, contact: float | None = None) -> float | None:
+    """How far [m] body 1 (centres x1) must move along -x, rigidly, until a body of it
+    touches one of body 0 (centre distance d = ``contact``, default 2R): min over the pairs
+    whose centres are less than d apart across x of (x1 - x0) - sqrt(d^2 - rho^2).  None when
+    no pair meets (the bodies miss each other)."""
+    d, d2 = (2.0 * R, 4.0 * R * R) if contact is None else (contact, contact * contact)
     t0, t1 = cKDTree(x0[:, 1:]), cKDTree(x1[:, 1:])
-    m = t0.sparse_distance_matrix(t1, 2.0 * R, output_type="ndarray")
+    m = t0.sparse_distance_matrix(t1, d, output_type="ndarray")
     if len(m) == 0:
         return None
     i, j = m["i"], m["j"]
     rho2 = np.sum((x1[j, 1:] - x0[i, 1:]) ** 2, axis=1)
-    return float(np.min(x1[j, 0] - x0[i, 0] - np.sqrt(np.maximum(4.0 * R * R - rho2, 0.0))))
+    return float(np.min(x1[j, 0] - x0[i, 0] - np.sqrt(np.maximum(d2 - rho2, 0.0))))
 
 
-def place_aggregates(x0: np.ndarray, x1: np.ndarray, R: float, v: float, b: float, gap: float) -> dict:
-    """Two aggregates of equal grains (centres x0, x1 [m], turned as they will fly) in their
-    centre-of-mass frame: aggregate 1 at +x of aggregate 0, offset b (r_0 + r_1) in y, a surface
-    gap ``gap`` [m] along x (:func:`approach_distance`; bodies that miss: their x extents
-    2R + gap apart), the centre of mass at the origin; velocities +v N_1/N and -v N_0/N along x.
+def place_aggregates(x0: np.ndarray, x1: np.ndarray, R: float, v: float, b: float, gap: float,
+                     R1: float | None = None, weights: tuple | None = None) -> dict:
+    """Two bodies (centres x0, x1 [m], turned as they will fly) in their centre-of-mass frame:
+    body 1 at +x of body 0, offset b (r_0 + r_1) in y, a surface gap ``gap`` [m] along x
+    (:func:`approach_distance`; bodies that miss: their x extents R + R1 + gap apart), the
+    centre of mass at the origin; velocities +v W_1/W and -v W_0/W along x.  Body 0 is made of
+    grains of radius R [m], body 1 of bodies of radius R1 (default R; a solid sphere: one body).
+    ``weights`` (W_0, W_1): the bodies' masses (default the counts N_0, N_1: equal grains).
 
     Returns x (N, 3), v (N, 3) [m/s], the outer radii r_0, r_1 [m], the offset [m]."""
+    R1 = R if R1 is None else R1
     p = x0 - x0.mean(axis=0)
     q = x1 - x1.mean(axis=0)
     n0, n1 = len(p), len(q)
-    r0, r1 = outer_radius(p, R), outer_radius(q, R)
+    w0, w1 = (n0, n1) if weights is None else weights
+    r0, r1 = outer_radius(p, R), outer_radius(q, R1)
     Y = b * (r0 + r1)
     q_y = q + np.array([0.0, Y, 0.0])
-    s = approach_distance(p, q_y, R)
-    X = gap - s if s is not None else gap + 2.0 * R + float(p[:, 0].max() - q[:, 0].min())
+    s = approach_distance(p, q_y, R, None if R1 == R else R + R1)
+    X = gap - s if s is not None else gap + (R + R1) + float(p[:, 0].max() - q[:, 0].min())
     D = np.array([X, Y, 0.0])
-    c0, c1 = -(n1 / (n0 + n1)) * D, (n0 / (n0 + n1)) * D
-    u0, u1 = v * n1 / (n0 + n1), -v * n0 / (n0 + n1)
+    c0, c1 = -(w1 / (w0 + w1)) * D, (w0 / (w0 + w1)) * D
+    u0, u1 = v * w1 / (w0 + w1), -v * w0 / (w0 + w1)
     vel = np.zeros((n0 + n1, 3))
     vel[:n0, 0], vel[n0:, 0] = u0, u1
     return {"x": np.vstack([p + c0, q + c1]), "v": vel, "r_outer_0": r0, "r_outer_1": r1,
             "impact_parameter": Y}
+
+
+@dataclass(frozen=True)
+class SolidSphere:
+    """A solid sphere as the second body of a collision: radius ``radius_R`` R (>= 1), of the
+    aggregate's material (its density and contact law, no internal structure)."""
+
+    radius_R: float
+
+    def __post_init__(self) -> None:
+        r = self.radius_R
+        if isinstance(r, bool) or not isinstance(r, (int, float)) or not math.isfinite(r) or r < 1.0:
+            raise ParameterError(f"the solid sphere's radius_R must be a number >= 1 (R), got {r!r}")
 
 
 def as_aggregate(a, name: str) -> tuple[Aggregate, str]:
@@ -272,21 +294,32 @@ def setup_collision(a, b, config: CollisionConfig, out: str | Path, overwrite: b
                               f"(CollisionRun.resume)")
     if not out.parent.exists():
         raise FileNotFoundError(f"output directory '{out.parent}' does not exist")
-    (a0, src0), (a1, src1) = as_aggregate(a, "the first aggregate"), as_aggregate(b, "the second aggregate")
-    if a0.material != a1.material:
-        differ = [f.name for f in dataclasses.fields(Material)
-                  if getattr(a0.material, f.name) != getattr(a1.material, f.name)]
-        raise ParameterError(f"the two aggregates are of different materials ({', '.join(differ)} differ); "
-                             f"build them with one Material")
+    a0, src0 = as_aggregate(a, "the first aggregate")
+    sphere = b if isinstance(b, SolidSphere) else None
+    if sphere is None:
+        a1, src1 = as_aggregate(b, "the second aggregate")
+        if a0.material != a1.material:
+            differ = [f.name for f in dataclasses.fields(Material)
+                      if getattr(a0.material, f.name) != getattr(a1.material, f.name)]
+            raise ParameterError(f"the two aggregates are of different materials ({', '.join(differ)} differ); "
+                                 f"build them with one Material")
     mat = config.material_for(a0.material)
     R = mat.radius
     rot0, rot1 = orientations(config.seed) if config.rotate else (np.eye(3), np.eye(3))
     x0 = np.asarray(a0.positions, dtype=np.float64) @ rot0.T
-    x1 = np.asarray(a1.positions, dtype=np.float64) @ rot1.T
-    pl = place_aggregates(x0, x1, R, config.v, config.b, config.gap_R * R)
-    n0, n1 = a0.n, a1.n
-    box = Box.open(pl["x"], R, BOX_MARGIN_R * R)
-    state = State.from_spheres(pl["x"], R, mat, box, v=pl["v"], types=GRAIN, ids=np.arange(1, n0 + n1 + 1))
+    n0 = a0.n
+    if sphere is None:
+        x1 = np.asarray(a1.positions, dtype=np.float64) @ rot1.T
+        n1, radius, types, R1, weights = a1.n, R, GRAIN, R, None
+    else:
+        R1 = sphere.radius_R * R
+        x1, n1 = np.zeros((1, 3)), 1
+        radius = np.append(np.full(n0, R), R1)
+        types = np.append(np.full(n0, GRAIN, np.int32), PROJECTILE)
+        weights = (n0 * mat.mass(R), mat.mass(R1))
+    pl = place_aggregates(x0, x1, R, config.v, config.b, config.gap_R * R, R1=R1, weights=weights)
+    box = Box.open(pl["x"], radius, BOX_MARGIN_R * R)
+    state = State.from_spheres(pl["x"], radius, mat, box, v=pl["v"], types=types, ids=np.arange(1, n0 + n1 + 1))
     m = state.mass
     r0, r1 = pl["r_outer_0"], pl["r_outer_1"]
     setup = {"R": R, "v0": config.v, "b": config.b, "impact_parameter": pl["impact_parameter"],
@@ -295,7 +328,13 @@ def setup_collision(a, b, config: CollisionConfig, out: str | Path, overwrite: b
              "n_grains_0": int(n0), "n_grains_1": int(n1),
              "mass_0": float(m[:n0].sum()), "mass_1": float(m[n0:].sum()),
              "rotation_0": rot0.tolist(), "rotation_1": rot1.tolist()}
-    meta = {**_meta(0, a0, src0), **_meta(1, a1, src1)}
+    if sphere is None:
+        meta = {**_meta(0, a0, src0), **_meta(1, a1, src1)}
+    else:
+        setup["partner_radius"] = R1
+        meta = {**_meta(0, a0, src0), "source_1": "(solid sphere)", "builder_1": "solid_sphere",
+                "params_1": {"radius_R": float(sphere.radius_R)},
+                "checks_1": {"n_grains": 1, "radius_R": float(sphere.radius_R), "mass": float(m[n0])}}
     return CollisionRun(state, mat, config, out, setup, meta, overwrite=overwrite)
 
 
@@ -346,11 +385,18 @@ class CollisionRun(RunLoop):
     def momentum_transfer(self) -> float:
         """|P_0 - P_0(start)| [kg m/s]: the momentum that has passed into aggregate 0 (its grains
         by id) from aggregate 1; the forces inside an aggregate are pairwise and leave it unchanged."""
-        st, s = self.setup, self.state
-        n0, n1 = st["n_grains_0"], st["n_grains_1"]
+        s = self.state
         p0 = (s.mass[:, None] * s.v)[self.origin() == 0].sum(axis=0)
-        p0[0] -= st["mass_0"] * st["v0"] * n1 / (n0 + n1)
+        p0[0] -= self.initial_momentum_0()
         return float(np.linalg.norm(p0))
+
+    def initial_momentum_0(self) -> float:
+        """Body 0's momentum along x at the start [kg m/s]: M_0 v W_1 / (W_0 + W_1), the weights
+        the grain counts (two aggregates) or the masses (a solid sphere partner)."""
+        st = self.setup
+        if "partner_radius" in st:
+            return st["mass_0"] * st["v0"] * st["mass_1"] / (st["mass_0"] + st["mass_1"])
+        return st["mass_0"] * st["v0"] * st["n_grains_1"] / (st["n_grains_0"] + st["n_grains_1"])
 
     def _changed(self, now: tuple) -> bool:
         """Whether (n_clusters, largest, second) counts as changed for the end rule: any change
@@ -364,7 +410,7 @@ class CollisionRun(RunLoop):
         return abs(now[1] - ser["largest"][i]) > tol or abs(now[2] - ser["second"][i]) > tol
 
     def _sample(self) -> None:
-        s, ser, res, st = self.state, self.series, self.result, self.setup
+        s, ser, res = self.state, self.series, self.result
         labels, sizes = clusters(s.x, s.radius, self.config.contact_gap_R * self.R)
         from1 = np.bincount(labels, weights=self.origin(), minlength=len(sizes))
         n_mixed = int(np.count_nonzero((from1 > 0) & (from1 < sizes)))
@@ -373,7 +419,7 @@ class CollisionRun(RunLoop):
         if ser["t"] and self._changed(now):
             res["t_last_change"] = s.time
         dp = self.momentum_transfer()
-        p_ref = st["mass_0"] * st["v0"] * st["n_grains_1"] / (st["n_grains_0"] + st["n_grains_1"])
+        p_ref = self.initial_momentum_0()
         if res["t_first_contact"] is None and (n_mixed or dp > TRANSFER_TOL * p_ref):
             res["t_first_contact"] = s.time
         res["n_clusters"], res["largest"], res["second"] = now
@@ -536,6 +582,47 @@ class AggregateCollision(Experiment):
         return f"AggregateCollision(v={self.config.v} m/s, b={self.config.b}, out='{self.out}', t={self.state.time:.3g} s)"
 
 
+#: The outcome classes of an aggregate against a solid sphere.
+SPHERE_CLASSES = ("sticking", "bouncing", "fragmentation")
+
+
+def sphere_outcome(final, n0: int, R: float, contact_gap_R: float = 0.01, stick_fraction: float = 0.5,
+                   bounce_fraction: float = 0.75) -> dict:
+    """The outcome of an aggregate (ids 1..n0) against a solid sphere (id n0 + 1) in a frame.
+
+    Clusters by contact (gap < contact_gap_R R) in free space.  ``sphere_collision_class``:
+    "sticking" when the sphere's cluster holds more than ``stick_fraction`` of the aggregate's
+    grains, else "bouncing" when one cluster without the sphere holds more than
+    ``bounce_fraction`` of them, else "fragmentation".  Also the fractions, the number of
+    fragments of the aggregate away from the sphere, the speeds [m/s] of the sphere and of that
+    largest free remnant (centre of mass), and their relative speed."""
+    x, radius, ids = np.asarray(final.x), np.asarray(final.radius), np.asarray(final.ids)
+    v = np.asarray(final.v)
+    labels, sizes = clusters(x, radius, contact_gap_R * R)
+    agg = ids <= n0
+    isph = int(np.flatnonzero(ids == n0 + 1)[0])
+    ls = labels[isph]
+    on = float(np.count_nonzero(agg & (labels == ls))) / n0
+    free = agg & (labels != ls)
+    counts = np.bincount(labels[free], minlength=len(sizes))
+    big = int(np.argmax(counts)) if free.any() else None
+    free_fraction = float(counts[big]) / n0 if big is not None else 0.0
+    cls = "sticking" if on > stick_fraction else "bouncing" if free_fraction > bounce_fraction else "fragmentation"
+    out = {"sphere_collision_class": cls, "sphere_aggregate_on_sphere_fraction": on,
+           "sphere_aggregate_largest_free_fraction": free_fraction,
+           "sphere_aggregate_n_free_fragments": int(np.count_nonzero(counts)),
+           "sphere_speed": float(np.linalg.norm(v[isph]))}
+    if big is not None:
+        sel = labels == big
+        m = np.asarray(final.mass)[sel] if getattr(final, "mass", None) is not None else radius[sel] ** 3
+        vc = (m[:, None] * v[sel]).sum(axis=0) / m.sum()
+        out["sphere_remnant_speed"] = float(np.linalg.norm(vc))
+        out["sphere_relative_speed"] = float(np.linalg.norm(vc - v[isph]))
+    else:
+        out["sphere_remnant_speed"] = out["sphere_relative_speed"] = None
+    return out
+
+
 def analyze_collision(path: str | Path, figures: str | Path | None = None) -> dict:
     """The outcome of a collision run file: :class:`~granmech.analysis.collision.CollisionOutcome`
     of its last frame (origin from the ids, phi_initial from the aggregates' checks phi_c,
@@ -545,6 +632,16 @@ def analyze_collision(path: str | Path, figures: str | Path | None = None) -> di
     res, cfg, meta = run["result"], run["config"], run["aggregates"]
     n0, R = int(res["n_grains_0"]), float(res["R"])
     last = run["last"]
+    if res.get("partner_radius") is not None:
+        out = {**{k: v for k, v in res.items() if k != "frame_times"}, "complete": run["complete"],
+               **sphere_outcome(last, n0, R, cfg["contact_gap_R"])}
+        out["sphere_restitution"] = None if out["sphere_relative_speed"] is None else \
+            out["sphere_relative_speed"] / float(cfg["v"])
+        if figures is not None:
+            d = Path(figures)
+            d.mkdir(parents=True, exist_ok=True)
+            save(before_after_figure(run["first"], last, n0, R), d / "collision_before_after.png")
+        return out
     phi = tuple(meta.get(f"checks_{k}", {}).get("phi_c") for k in (0, 1))
     co = CollisionOutcome(R, contact_gap_R=cfg["contact_gap_R"], phi_initial=phi, v_rel_initial=cfg["v"],
                           density=run["material"].density)

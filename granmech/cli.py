@@ -471,7 +471,10 @@ def impact(target_file: Optional[Path] = typer.Argument(None, help="target HDF5 
 @app.command("collide-aggregates")
 @_guard
 def collide_aggregates(first: Optional[Path] = typer.Argument(None, help="aggregate HDF5 file (granmech aggregate)"),
-                       second: Optional[Path] = typer.Argument(None, help="the other aggregate file"),
+                       second: Optional[Path] = typer.Argument(None, help="the other aggregate file (or --sphere)"),
+                       sphere: Optional[float] = typer.Option(None, "--sphere",
+                                                              help="a solid sphere of this radius [R] as the "
+                                                                   "second body"),
                        v: Optional[float] = typer.Option(None, "--v", help="relative speed [m/s]"),
                        b: Optional[float] = typer.Option(None, "--b",
                                                          help="impact parameter / (r1 + r2), 0..1 (default 0)"),
@@ -495,7 +498,8 @@ def collide_aggregates(first: Optional[Path] = typer.Argument(None, help="aggreg
     from .aggregate_collision import AggregateCollision
 
     if resume is not None:
-        given = [flag for flag, val in (("A", first), ("B", second), ("--v", v), ("--b", b), ("--seed", seed),
+        given = [flag for flag, val in (("A", first), ("B", second), ("--sphere", sphere), ("--v", v), ("--b", b),
+                                        ("--seed", seed),
                                         ("--t-max", t_max), ("--window", window),
                                         ("--window-crossings", window_crossings),
                                         ("--settle-fraction", settle_fraction)) if val is not None]
@@ -503,24 +507,34 @@ def collide_aggregates(first: Optional[Path] = typer.Argument(None, help="aggreg
             _fail(f"--resume continues a collision as it was configured; {', '.join(given)} would change it")
         run = AggregateCollision.resume(resume)
     else:
-        if first is None or second is None:
-            _fail("two aggregate files are required (or --resume RUN)")
+        if sphere is not None and second is not None:
+            _fail("give the second body either as an aggregate file B or as --sphere RADIUS, not both")
+        if first is None or (second is None and sphere is None):
+            _fail("two aggregate files are required (or an aggregate file and --sphere RADIUS, or --resume RUN)")
         if v is None:
             _fail("--v (relative speed in m/s) is required")
         if out is None:
             _fail("-o/--output (the run file) is required")
         opts = {k: val for k, val in (("t_max", t_max), ("window", window), ("window_crossings", window_crossings),
                                       ("settle_fraction", settle_fraction)) if val is not None}
-        run = AggregateCollision(first, second, v=v, b_frac=0.0 if b is None else b, seed=0 if seed is None else seed,
-                                 out=out, overwrite=overwrite, **opts)
+        from .aggregate_collision import SolidSphere
+
+        partner = SolidSphere(sphere) if sphere is not None else second
+        run = AggregateCollision(first, partner, v=v, b_frac=0.0 if b is None else b,
+                                 seed=0 if seed is None else seed, out=out, overwrite=overwrite, **opts)
     run.run(progress=not quiet)
     res = run.analyze()
     if json_out:
         typer.echo(_json(res))
         return
     typer.echo(run.summary())
-    typer.echo(f"outcome: {res['collision_class']} (largest {res['collision_largest_n_grains']} grains, "
-               f"{res['collision_n_fragments']} fragments)")
+    if "sphere_collision_class" in res:
+        typer.echo(f"outcome: {res['sphere_collision_class']} (on the sphere "
+                   f"{res['sphere_aggregate_on_sphere_fraction']:.3f}, largest free remnant "
+                   f"{res['sphere_aggregate_largest_free_fraction']:.3f} of the aggregate)")
+    else:
+        typer.echo(f"outcome: {res['collision_class']} (largest {res['collision_largest_n_grains']} grains, "
+                   f"{res['collision_n_fragments']} fragments)")
     typer.echo(f"written to {run.out}")
 
 

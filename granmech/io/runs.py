@@ -41,7 +41,7 @@ RESULT_EXTRAS = ("E_projectile0", "z_surface", "R", "projectile_radius", "projec
 #: /result entries of a collision run that describe its set-up rather than its outcome
 COLLISION_EXTRAS = ("E_kinetic0", "R", "v0", "b", "impact_parameter", "r_outer_0", "r_outer_1", "gap",
                     "t_pass", "n_grains_0", "n_grains_1", "mass_0", "mass_1", "rotation_0", "rotation_1",
-                    "frame_times")
+                    "partner_radius", "frame_times")
 #: run kind -> (time-series group, source-metadata group, /result extras)
 KIND_GROUPS = {"impact": ("projectile", "target", RESULT_EXTRAS),
                "collision": ("series", "aggregates", COLLISION_EXTRAS)}
