@@ -51,7 +51,7 @@ from .engine import Simulation
 from .io import RunRecord, load_run, open_run, read_run
 from .io.values import py_value
 from .material import Material, ParameterError
-from .runloop import Experiment, RunLoop
+from .runloop import Experiment, RunLoop, check_output
 from .state import GRAIN, PROJECTILE, Box, State
 from .timestep import V_MAX_DEFAULT, default_timestep
 
@@ -288,12 +288,7 @@ def _meta(k: int, agg: Aggregate, source: str) -> dict:
 
 def setup_collision(a, b, config: CollisionConfig, out: str | Path, overwrite: bool = False) -> "CollisionRun":
     """Place two aggregates (Aggregate or aggregate file each) and check everything before computing."""
-    out = Path(out)
-    if out.exists() and not overwrite:
-        raise FileExistsError(f"run file {out} exists; overwrite it (overwrite=True) or continue it "
-                              f"(CollisionRun.resume)")
-    if not out.parent.exists():
-        raise FileNotFoundError(f"output directory '{out.parent}' does not exist")
+    out = check_output(out, overwrite, "overwrite=True", "CollisionRun.resume")
     a0, src0 = as_aggregate(a, "the first aggregate")
     sphere = b if isinstance(b, SolidSphere) else None
     if sphere is None:

@@ -24,7 +24,7 @@ from .config import ImpactConfig
 from .engine import Simulation
 from .io import LEDGER, SERIES, RunRecord, load_target, read_run
 from .material import Material, ParameterError
-from .runloop import RunLoop
+from .runloop import RunLoop, check_output
 from .state import PROJECTILE, PROJECTILE_GRAIN, State
 
 #: projectile radius in grain radii (docs/model.md §4)
@@ -384,12 +384,7 @@ def setup_impact(target, config: ImpactConfig, out: str | Path, overwrite: bool 
     config : the run configuration (not changed; a random offset is drawn into a copy)
     out : the run file to write
     """
-    out = Path(out)
-    if out.exists() and not overwrite:
-        raise FileExistsError(f"run file {out} exists; overwrite it (overwrite=True, CLI --overwrite) "
-                              f"or continue it (ImpactRun.resume, CLI --resume)")
-    if not out.parent.exists():
-        raise FileNotFoundError(f"output directory '{out.parent}' does not exist")
+    out = check_output(out, overwrite, "overwrite=True, CLI --overwrite", "ImpactRun.resume, CLI --resume")
     if isinstance(target, (str, Path)):
         state, tmat, params, checks = load_target(target)
         source = str(target)

@@ -18,6 +18,18 @@ from .progress import ProgressBar
 from .state import State
 
 
+
+def check_output(out: str | Path, overwrite: bool, to_overwrite: str, to_continue: str) -> Path:
+    """The run file to write, refused when it exists (unless ``overwrite``) or its directory
+    does not; the message says how to overwrite it (``to_overwrite``) or continue it
+    (``to_continue``) instead."""
+    out = Path(out)
+    if out.exists() and not overwrite:
+        raise FileExistsError(f"run file {out} exists; overwrite it ({to_overwrite}) or continue it ({to_continue})")
+    if not out.parent.exists():
+        raise FileNotFoundError(f"output directory '{out.parent}' does not exist")
+    return out
+
 class RunLoop:
     """Base of an experiment run.  A subclass holds ``sim``, ``config``, ``result`` (with
     ``wall_s``, ``cpu_s`` [s]), ``frame_times``, ``frames_pending``, ``frames_written``,

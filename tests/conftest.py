@@ -9,7 +9,9 @@ overlaps are known in advance.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
+import h5py
 import numba
 import numpy as np
 import pytest
@@ -188,3 +190,45 @@ def approx(expected, rel=None, abs=0.0):
     """pytest.approx without its default absolute tolerance of 1e-12, which would make every
     comparison of a small SI quantity (1e-9 s, 1e-10 m, 1e-16 J) pass trivially."""
     return pytest.approx(expected, rel=rel, abs=abs)
+
+
+# --------------------------------------------------------------------------
+# Run files compared bit for bit (kill-and-resume tests of impacts and collisions)
+# --------------------------------------------------------------------------
+#: /result attributes that hold wall-clock timings, not results
+TIMING = ("wall_s", "cpu_s")
+
+
+def _same_value(a, b) -> bool:
+    a, b = np.asarray(a), np.asarray(b)
+    if a.dtype.kind == "f" and b.dtype.kind == "f":
+        return a.shape == b.shape and np.array_equal(a, b, equal_nan=True)
+    return a.shape == b.shape and np.array_equal(a, b)
+
+
+def run_file_contents(path: Path) -> dict:
+    """Every dataset (``/name``) and attribute (``/name@attr``) of an HDF5 file, except the
+    root's ``created`` and the timings in /result."""
+    items = {}
+    with h5py.File(path, "r") as f:
+        def visit(name, obj):
+            key = "/" + name
+            if isinstance(obj, h5py.Dataset):
+                items[key] = obj[()]
+            for k, v in obj.attrs.items():
+                if (key, k) == ("/", "created") or (key == "/result" and k in TIMING):
+                    continue
+                items[f"{key}@{k}"] = v
+        visit("", f)
+        f.visititems(visit)
+    return items
+
+
+def assert_run_files_equal(a: Path, b: Path) -> None:
+    """Every group, dataset and attribute of two run files equal (bit for bit), except
+    the root's ``created`` and the timings in /result."""
+    ca, cb = run_file_contents(a), run_file_contents(b)
+    assert sorted(ca) == sorted(cb), set(ca) ^ set(cb)
+    differ = [k for k in ca if not _same_value(ca[k], cb[k])]
+    assert not differ, differ
+

@@ -24,10 +24,10 @@ from __future__ import annotations
 import json
 import math
 
-import h5py
 import numpy as np
 import pytest
 
+from conftest import TIMING, assert_run_files_equal
 from granmech import io as gio
 from granmech.aggregate import Aggregate, bam
 from granmech.aggregate_collision import (KEYS, AggregateCollision, CollisionConfig, CollisionRun,
@@ -241,25 +241,6 @@ def test_end_rule_and_series(off_centre):
     assert ser["p_transfer"][-1] > 1e-3 * N_AGG * M_GRAIN * OFF["v"]
 
 
-TIMING = ("wall_s", "cpu_s")
-
-
-def file_contents(path):
-    items = {}
-    with h5py.File(path, "r") as f:
-        def visit(name, obj):
-            key = "/" + name
-            if isinstance(obj, h5py.Dataset):
-                items[key] = obj[()]
-            for k, v in obj.attrs.items():
-                if (key, k) == ("/", "created") or (key == "/result" and k in TIMING):
-                    continue
-                items[f"{key}@{k}"] = v
-        visit("", f)
-        f.visititems(visit)
-    return items
-
-
 def test_kill_and_resume_bit_identical(off_centre, aggs, tmp_path):
     ref, _, ref_res, ref_out = off_centre
     a, b = aggs
@@ -280,10 +261,7 @@ def test_kill_and_resume_bit_identical(off_centre, aggs, tmp_path):
     rs, ss = resumed.state, ref.state
     for name in ("x", "v", "omega", "ids"):
         assert np.array_equal(getattr(rs, name), getattr(ss, name)), name
-    ca, cb = file_contents(out), file_contents(ref_out)
-    assert sorted(ca) == sorted(cb), set(ca) ^ set(cb)
-    differ = [k for k in ca if not (np.shape(ca[k]) == np.shape(cb[k]) and np.array_equal(ca[k], cb[k]))]
-    assert not differ, differ
+    assert_run_files_equal(out, ref_out)
     # a finished run is not resumed
     with pytest.raises(ValueError, match="finished"):
         CollisionRun.resume(out)

@@ -39,6 +39,7 @@ import pytest
 from typer.testing import CliRunner
 
 import granmech
+from conftest import TIMING, assert_run_files_equal
 from granmech import io as gio
 from granmech.cli import app
 from granmech.config import ImpactConfig
@@ -314,40 +315,6 @@ def test_frames_after_stop_and_a_finished_run_taken_further(main_run, target_fil
 def test_resume_refuses_flags_that_change_the_physics(impact_run_file):
     r = CliRunner().invoke(app, ["impact", "--resume", str(impact_run_file), "--v", "3", "-q"])
     assert r.exit_code == 2 and "--v" in r.output
-
-
-#: /result entries that measure the computer, not the run
-TIMING = ("wall_s", "cpu_s")
-
-
-def _same_value(a, b) -> bool:
-    a, b = np.asarray(a), np.asarray(b)
-    if a.dtype.kind == "f" and b.dtype.kind == "f":
-        return a.shape == b.shape and np.array_equal(a, b, equal_nan=True)
-    return a.shape == b.shape and np.array_equal(a, b)
-
-
-def assert_run_files_equal(a: Path, b: Path):
-    """Every group, dataset and attribute of two run files equal (bit for bit), except
-    the root's ``created`` and the timings in /result."""
-    def contents(path):
-        items = {}
-        with h5py.File(path, "r") as f:
-            def visit(name, obj):
-                key = "/" + name
-                if isinstance(obj, h5py.Dataset):
-                    items[key] = obj[()]
-                for k, v in obj.attrs.items():
-                    if (key, k) in (("/", "created"),) or (key == "/result" and k in TIMING):
-                        continue
-                    items[f"{key}@{k}"] = v
-            visit("", f)
-            f.visititems(visit)
-        return items
-    ca, cb = contents(a), contents(b)
-    assert sorted(ca) == sorted(cb), set(ca) ^ set(cb)
-    differ = [k for k in ca if not _same_value(ca[k], cb[k])]
-    assert not differ, differ
 
 
 def _granmech_cli() -> tuple[list[str], dict]:

@@ -87,3 +87,13 @@ def target_key(target: Mapping[str, Any]) -> str:
 def run_key(target: Mapping[str, Any], impact: Mapping[str, Any]) -> str:
     """Short hash of :func:`run_config` (16 hex digits)."""
     return short_hash(run_config(target, impact))
+
+
+def aggregate_key(aggregate: Mapping[str, Any]) -> str:
+    """Short hash of :func:`aggregate_config` (16 hex digits): the key of a pair of aggregates."""
+    return short_hash(aggregate_config(aggregate))
+
+
+def collision_key(aggregate: Mapping[str, Any], collision: Mapping[str, Any]) -> str:
+    """Short hash of :func:`collision_run_config` (16 hex digits)."""
+    return short_hash(collision_run_config(aggregate, collision))

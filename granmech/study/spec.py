@@ -15,12 +15,18 @@ from pathlib import Path
 from typing import Any
 
 from ..material import ParameterError
-from .keys import aggregate_config, collision_run_config, run_config, run_key, short_hash, target_key
+from .keys import aggregate_key, collision_key, collision_run_config, run_config, run_key, target_key
 from .params import AGGREGATE_PARAMS, TARGET_PARAMS, as_list, check_names, validate_aggregate, validate_collision, \
     validate_impact, validate_target
 
-#: The kinds of sweep: an impact into a target, or a collision of two aggregates.
-KINDS = ("impact", "collision")
+#: The kinds of sweep: an impact into a target, or a collision of two aggregates; per kind
+#: (the parameters of the bodies, their validation, the run's validation, the bodies' key,
+#: the run's key).
+KIND_RULES = {
+    "impact": (TARGET_PARAMS, validate_target, validate_impact, target_key, run_key),
+    "collision": (AGGREGATE_PARAMS, validate_aggregate, validate_collision, aggregate_key, collision_key),
+}
+KINDS = tuple(KIND_RULES)
 
 
 @dataclass
@@ -221,31 +227,14 @@ def _expand(values: dict, block: str, where: str, kind: str = "impact") -> list[
         if "seed" in values:
             raise ParameterError(f"{bw}: give either repeat (seeds 0 .. repeat-1) or seed, not both")
         seeds = list(range(repeat))
-    if kind == "collision":
-        return _expand_collision(values, seeds, block, bw)
-    target = validate_target({k: values.pop(k) for k in TARGET_PARAMS if k in values}, bw)
+    names, check_bodies, check_run, bodies_key, key_of = KIND_RULES[kind]
+    bodies = check_bodies({k: values.pop(k) for k in names if k in values}, bw)
     points = []
     for i, seed in enumerate(seeds):
-        impact = dict(values)
+        run = dict(values)
         if seed is not None:
-            impact["seed"] = seed
-        cfg = validate_impact(impact, target, bw)
-        points.append(Point(key=run_key(target, cfg), target_key=target_key(target), block=block, repeat=i,
-                            target=target, impact=cfg, blocks=(block,)))
-    return points
-
-
-def _expand_collision(values: dict, seeds: list, block: str, bw: str) -> list[Point]:
-    """A collision grid combination -> its points (one per orientation seed), validated."""
-    aggregate = validate_aggregate({k: values.pop(k) for k in AGGREGATE_PARAMS if k in values}, bw)
-    pair_key = short_hash(aggregate_config(aggregate))
-    points = []
-    for i, seed in enumerate(seeds):
-        collision = dict(values)
-        if seed is not None:
-            collision["seed"] = seed
-        cfg = validate_collision(collision, aggregate, bw)
-        key = short_hash(collision_run_config(aggregate, cfg))
-        points.append(Point(key=key, target_key=pair_key, block=block, repeat=i, target=aggregate, impact=cfg,
-                            blocks=(block,), kind="collision"))
+            run["seed"] = seed
+        cfg = check_run(run, bodies, bw)
+        points.append(Point(key=key_of(bodies, cfg), target_key=bodies_key(bodies), block=block, repeat=i,
+                            target=bodies, impact=cfg, blocks=(block,), kind=kind))
     return points
