@@ -42,8 +42,8 @@ os.environ["NUMBA_CACHE_DIR"] = _CACHE
 
 #: labels for the parallel regions that dominate a step (matched on the owner)
 KERNELS = {
-    "force_loop": "compute_forces",
-    "kick": "advance",
+    "force_loop": "force_kick",
+    "kick": "kick",
     "list_build": "_verlet_rows",
 }
 

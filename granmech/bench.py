@@ -52,7 +52,7 @@ def kernel_times(sim: Simulation, reps: int = 20, groups: int = 5) -> dict:
     from .engine.kick import kick
 
     s, nl, ws = sim.state, sim.nlist, sim.workspace
-    kept = (sim.F, sim.T, sim.D, sim.C, sim.S, ws.work, ws.acc, ws.dmax, ws.bad)
+    kept = (sim.A, sim.S, ws.work, ws.acc, ws.dmax, ws.bad)
     saved = [a.copy() for a in kept]
     x_ref = nl.x_ref.copy()
     half_skin = nl.half_skin.copy()
@@ -117,7 +117,7 @@ def run_bench(material: Material | None = None, phi: float = 0.267, side_R: floa
     s, nl = sim.state, sim.nlist
     n_bodies = state.n
     arrays = [getattr(s, f) for f in ("x", "v", "omega", "radius", "mass", "inertia", "ids", "types", "image")]
-    arrays += [sim.F, sim.T, sim.D, sim.inv_m, sim.inv_I, nl.index, nl.count, nl.x_ref, nl.small,
+    arrays += [sim.A, sim.inv_m, sim.inv_I, nl.index, nl.count, nl.x_ref, nl.small,
                nl.half_skin, nl.lim2]
     arrays += list(nl.kernel_lists())
     bytes_total = sum(a.nbytes for a in arrays) + (nl.x_large_build.nbytes if nl.x_large_build is not None else 0)

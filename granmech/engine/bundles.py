@@ -4,10 +4,12 @@ is read at compile time, so a bundle costs nothing inside the kernels)."""
 from collections import namedtuple
 
 #: every per-body array of a step (SI): positions, velocities, angular velocities,
-#: forces, torques, dissipative parts (N, 12 or 0), contact counts, radius and
-#: inertia shares (N, 3), inverse masses and inertias (0 for a held body), the
-#: small-body mask and the periodic images
-Bodies = namedtuple("Bodies", ["x", "v", "w", "F", "T", "D", "C", "S", "inv_m", "inv_I", "small", "image"])
+#: the accumulator A of the force loop (per body: force, torque, contact count and,
+#: with the ledger, the 12 dissipative parts; columns in
+#: :mod:`granmech.engine.forces`, A_F ...), radius and inertia shares (N, 3),
+#: inverse masses and inertias (0 for a held body), the small-body mask and the
+#: periodic images
+Bodies = namedtuple("Bodies", ["x", "v", "w", "A", "S", "inv_m", "inv_I", "small", "image"])
 
 #: the scalars of a step: dt [s], gravity [m/s^2], the box periods lx, ly [m]
 #: (0 for an open direction: :attr:`granmech.state.Box.periods`), the

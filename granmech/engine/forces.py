@@ -17,6 +17,19 @@ from .neighbors import closer_than, minimum_image
 
 #: dissipative components per body kept for the energy ledger (see :func:`_add_i`)
 N_LEDGER = 12
+#: columns of the per-body accumulator A that the force loop adds into: force
+#: [A_F, A_F+3), torque [A_T, A_T+3), contact count A_C, and with the ledger the
+#: dissipative parts [A_D, A_D+N_LEDGER).  One row per body, so that adding a
+#: pair's results to a body touches three cache lines instead of six
+A_F, A_T, A_C, A_D = 0, 3, 6, 7
+#: row widths of A without and with the ledger (64 and 160 bytes)
+N_ACC, N_ACC_LEDGER = 8, 20
+
+
+@njit(cache=True, inline="always")
+def has_ledger(A):
+    """Whether the accumulator A holds the dissipative parts (the energy ledger is on)."""
+    return A.shape[1] == N_ACC_LEDGER
 
 
 @njit(cache=True, inline="always")
@@ -122,56 +135,57 @@ def _pair_block(buf, p):
 
 
 @njit(cache=True, inline="always")
-def _add_i(F, T, D, C, i, r, k, sm, sk):
+def _add_i(A, i, r, k, sm, sk):
     """Add body i's share of pair k's results r[m * sm + k * sk], m < NRES (the rows
-    R_F, R_TI, ... of the block buffer).  C (N,) counts the body's contacts.  D (N, 12) collects
-    them per body: normal damping force [0:3], sliding force [3:6], sliding
+    R_F, R_TI, ... of the block buffer) to its row of the accumulator A: force,
+    torque, one contact, and with the ledger the dissipative parts
+    A[i, A_D:A_D+12]: normal damping force [0:3], sliding force [3:6], sliding
     torque [6:9], rolling torque [9:12].
     The twisting torque is not stored: the normal force is central, so the
     torque is the sum of the sliding, rolling and twisting torques, and the
     twisting torque of a body is T - D[6:9] - D[9:12] (:func:`_body_powers`).
-    With the ledger off D is (N, 0) and is left alone."""
-    C[i] += 1.0
+    Without the ledger A has N_ACC columns and the dissipative parts are skipped."""
+    A[i, A_C] += 1.0
     for m in range(3):
-        F[i, m] += r[(R_F + m) * sm + k * sk]
-        T[i, m] += r[(R_TI + m) * sm + k * sk]
-    if D.shape[1] == 0:
+        A[i, A_F + m] += r[(R_F + m) * sm + k * sk]
+        A[i, A_T + m] += r[(R_TI + m) * sm + k * sk]
+    if not has_ledger(A):
         return
     for m in range(3):
-        D[i, m] += r[(R_DAMP + m) * sm + k * sk]
-        D[i, 3 + m] += r[(R_SLIDE + m) * sm + k * sk]
-        D[i, 6 + m] += r[(R_SLIDE_TI + m) * sm + k * sk]
-        D[i, 9 + m] += r[(R_ROLL + m) * sm + k * sk]
+        A[i, A_D + m] += r[(R_DAMP + m) * sm + k * sk]
+        A[i, A_D + 3 + m] += r[(R_SLIDE + m) * sm + k * sk]
+        A[i, A_D + 6 + m] += r[(R_SLIDE_TI + m) * sm + k * sk]
+        A[i, A_D + 9 + m] += r[(R_ROLL + m) * sm + k * sk]
 
 
 @njit(cache=True, inline="always")
-def _add_j(F, T, D, C, j, r, k, sm, sk):
+def _add_j(A, j, r, k, sm, sk):
     """Add the partner j's share of a pair's results (see :func:`_add_i`)."""
-    C[j] += 1.0
+    A[j, A_C] += 1.0
     for m in range(3):
-        F[j, m] -= r[(R_F + m) * sm + k * sk]
-        T[j, m] += r[(R_TJ + m) * sm + k * sk]
-    if D.shape[1] == 0:
+        A[j, A_F + m] -= r[(R_F + m) * sm + k * sk]
+        A[j, A_T + m] += r[(R_TJ + m) * sm + k * sk]
+    if not has_ledger(A):
         return
     for m in range(3):
-        D[j, m] -= r[(R_DAMP + m) * sm + k * sk]
-        D[j, 3 + m] -= r[(R_SLIDE + m) * sm + k * sk]
-        D[j, 6 + m] += r[(R_SLIDE_TJ + m) * sm + k * sk]
-        D[j, 9 + m] -= r[(R_ROLL + m) * sm + k * sk]
+        A[j, A_D + m] -= r[(R_DAMP + m) * sm + k * sk]
+        A[j, A_D + 3 + m] -= r[(R_SLIDE + m) * sm + k * sk]
+        A[j, A_D + 6 + m] += r[(R_SLIDE_TJ + m) * sm + k * sk]
+        A[j, A_D + 9 + m] -= r[(R_ROLL + m) * sm + k * sk]
 
 
 @njit(cache=True, inline="always")
-def _flush(buf, bi, bj, nb, p, F, T, D, C):
+def _flush(buf, bi, bj, nb, p, A):
     """Evaluate the block and add its first nb pairs (bi[k], bj[k]) to both bodies."""
     _pair_block(buf, p)
     res = buf[NIN * BLK:]
     for k in range(nb):
-        _add_i(F, T, D, C, bi[k], res, k, BLK, 1)
-        _add_j(F, T, D, C, bj[k], res, k, BLK, 1)
+        _add_i(A, bi[k], res, k, BLK, 1)
+        _add_j(A, bj[k], res, k, BLK, 1)
 
 
 @njit(cache=True, inline="always")
-def _push(buf, bi, bj, nb, x, v, w, S, i, j, lx, ly, p, F, T, D, C):
+def _push(buf, bi, bj, nb, x, v, w, S, i, j, lx, ly, p, A):
     """Gather pair (i, j) into column nb of the block; the new fill: nb + 1 if
     the bodies overlap, else nb (the column is overwritten next, no branch).
     A full block is evaluated and added (fill 0)."""
@@ -180,13 +194,13 @@ def _push(buf, bi, bj, nb, x, v, w, S, i, j, lx, ly, p, F, T, D, C):
     bj[nb] = j
     nb += t
     if nb == BLK:
-        _flush(buf, bi, bj, nb, p, F, T, D, C)
+        _flush(buf, bi, bj, nb, p, A)
         return 0
     return nb
 
 
 @njit(cache=True, inline="always")
-def _pairs_in_blocks(x, v, w, S, pi, pj, k0, k1, lx, ly, p, F, T, D, C, buf, bi, bj):
+def _pairs_in_blocks(x, v, w, S, pi, pj, k0, k1, lx, ly, p, A, buf, bi, bj):
     """Add the pairs (pi[k], pj[k]), k0 <= k < k1, that overlap to both bodies.
 
     Every pair is gathered into the next free column of the block buffer,
@@ -195,14 +209,13 @@ def _pairs_in_blocks(x, v, w, S, pi, pj, k0, k1, lx, ly, p, F, T, D, C, buf, bi,
     of BLK overlapping pairs are evaluated in SIMD lanes and added in order."""
     nb = 0
     for k in range(k0, k1):
-        nb = _push(buf, bi, bj, nb, x, v, w, S, pi[k], pj[k], lx, ly, p, F, T, D, C)
+        nb = _push(buf, bi, bj, nb, x, v, w, S, pi[k], pj[k], lx, ly, p, A)
     if nb > 0:
-        _flush(buf, bi, bj, nb, p, F, T, D, C)
+        _flush(buf, bi, bj, nb, p, A)
 
 
 @njit(cache=True, inline="always")
-def _one_side_in_blocks(x, v, w, S, pi, pj, order, q0, q1, j_side, lx, ly, p, F, T, D,
-                        C, buf, bi):
+def _one_side_in_blocks(x, v, w, S, pi, pj, order, q0, q1, j_side, lx, ly, p, A, buf, bi):
     """Add one body's share of the cross-range pairs that overlap: pairs
     k = q (i's share) or k = order[q] (j's share, ``j_side``), q0 <= q < q1,
     each evaluated as (pi[k], pj[k]) -- the same inputs from either side, so
@@ -220,28 +233,27 @@ def _one_side_in_blocks(x, v, w, S, pi, pj, order, q0, q1, j_side, lx, ly, p, F,
             res = buf[NIN * BLK:]
             for kk in range(nb):
                 if j_side:
-                    _add_j(F, T, D, C, bi[kk], res, kk, BLK, 1)
+                    _add_j(A, bi[kk], res, kk, BLK, 1)
                 else:
-                    _add_i(F, T, D, C, bi[kk], res, kk, BLK, 1)
+                    _add_i(A, bi[kk], res, kk, BLK, 1)
             nb = 0
 
 
 @njit(cache=True, inline="always")
-def _zero_body(F, T, D, C, i):
-    """F, T, D and C of body i set to zero."""
-    C[i] = 0.0
-    for m in range(3):
-        F[i, m] = 0.0
-        T[i, m] = 0.0
-    if D.shape[1] != 0:
-        for m in range(N_LEDGER):   # a literal count: the stores are unrolled
-            D[i, m] = 0.0
+def _zero_body(A, i):
+    """Body i's row of the accumulator A set to zero."""
+    if has_ledger(A):
+        for m in range(N_ACC_LEDGER):   # a literal count: the stores are unrolled
+            A[i, m] = 0.0
+    else:
+        for m in range(N_ACC):
+            A[i, m] = 0.0
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def compute_forces(bodies, lists, lx, ly, p):
-    """Forces F, torques T [N, N m], dissipative parts D and contact counts C of
-    all small-small pairs into the arrays of ``bodies`` (a
+    """Forces, torques [N, N m], contact counts and (with the ledger) dissipative
+    parts of all small-small pairs into the accumulator ``bodies.A`` (a
     :data:`~granmech.engine.bundles.Bodies`; S: the inertia shares, see
     :func:`_gather`), for the box periods lx, ly [m] (0 for an open direction: the
     separation is then the plain difference, see
@@ -251,7 +263,7 @@ def compute_forces(bodies, lists, lx, ly, p):
     listed pairs that overlap are evaluated BLK at a time in SIMD lanes.
 
     One parallel region over the body ranges: each range zeroes its bodies'
-    F, T, D and C (here rather than in the kick pass after their last use: the
+    rows of A (here rather than in the kick pass after their last use: the
     kick then only reads them, and their lines are written back once per
     step instead of twice),
     adds the pairs inside it to both bodies, then i's share of the
@@ -261,7 +273,7 @@ def compute_forces(bodies, lists, lx, ly, p):
     writes to another's bodies, and every body's sum is taken in a fixed
     order: the result is bit-identical whatever the number of threads.
     """
-    x, v, w, F, T, D, C, S = bodies.x, bodies.v, bodies.w, bodies.F, bodies.T, bodies.D, bodies.C, bodies.S
+    x, v, w, A, S = bodies.x, bodies.v, bodies.w, bodies.A, bodies.S
     own_i, own_j, own_start, cross_i, cross_j, cross_i_start, cross_by_j, cross_j_start = lists
     n = x.shape[0]
     nchunks = own_start.shape[0] - 1
@@ -269,23 +281,23 @@ def compute_forces(bodies, lists, lx, ly, p):
         lo = c * n // nchunks
         hi = (c + 1) * n // nchunks
         for i in range(lo, hi):
-            _zero_body(F, T, D, C, i)
+            _zero_body(A, i)
         buf = np.zeros(NROW * BLK)
         bi = np.empty(BLK, np.int32)
         bj = np.empty(BLK, np.int32)
         _pairs_in_blocks(x, v, w, S, own_i, own_j, own_start[c], own_start[c + 1],
-                         lx, ly, p, F, T, D, C, buf, bi, bj)
+                         lx, ly, p, A, buf, bi, bj)
         _one_side_in_blocks(x, v, w, S, cross_i, cross_j, cross_by_j, cross_i_start[c],
-                            cross_i_start[c + 1], False, lx, ly, p, F, T, D, C, buf, bi)
+                            cross_i_start[c + 1], False, lx, ly, p, A, buf, bi)
         _one_side_in_blocks(x, v, w, S, cross_i, cross_j, cross_by_j, cross_j_start[c],
-                            cross_j_start[c + 1], True, lx, ly, p, F, T, D, C, buf, bi)
+                            cross_j_start[c + 1], True, lx, ly, p, A, buf, bi)
 
 
 @njit(cache=True, error_model="numpy")
 def add_large_forces(bodies, large, lx, ly, p):
     """Add the pairs of the large bodies (``large``: a
     :data:`~granmech.engine.bundles.LargeLists`; serial, fixed order)."""
-    x, v, w, F, T, D, C, S = bodies.x, bodies.v, bodies.w, bodies.F, bodies.T, bodies.D, bodies.C, bodies.S
+    x, v, w, A, S = bodies.x, bodies.v, bodies.w, bodies.A, bodies.S
     large_ids, large_start, large_index = large.ids, large.start, large.index
     buf = np.zeros(NROW * BLK)
     bi = np.empty(BLK, np.int32)
@@ -294,6 +306,6 @@ def add_large_forces(bodies, large, lx, ly, p):
     for b in range(large_ids.shape[0]):
         i = large_ids[b]
         for q in range(large_start[b], large_start[b + 1]):
-            nb = _push(buf, bi, bj, nb, x, v, w, S, i, large_index[q], lx, ly, p, F, T, D, C)
+            nb = _push(buf, bi, bj, nb, x, v, w, S, i, large_index[q], lx, ly, p, A)
     if nb > 0:
-        _flush(buf, bi, bj, nb, p, F, T, D, C)
+        _flush(buf, bi, bj, nb, p, A)

@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .forces import add_large_forces, compute_forces
+from .forces import A_C, A_D, A_F, A_T, add_large_forces, compute_forces, has_ledger
 from .neighbors import minimum_image
 
 #: number of work chunks of the parallel kick/drift loops
@@ -58,11 +58,12 @@ def _wrap_axis(x, image, i, k, L):
 
 
 @njit(cache=True, inline="always")
-def _half_kick(v, w, F, T, inv_m, inv_I, h, gz, i):
-    """v += h F/m (+ h g for free bodies), w += h T/I for body i."""
+def _half_kick(v, w, A, inv_m, inv_I, h, gz, i):
+    """v += h F/m (+ h g for free bodies), w += h T/I for body i (F, T: its row of
+    the accumulator A)."""
     for k in range(3):
-        v[i, k] += h * F[i, k] * inv_m[i]
-        w[i, k] += h * T[i, k] * inv_I[i]
+        v[i, k] += h * A[i, A_F + k] * inv_m[i]
+        w[i, k] += h * A[i, A_T + k] * inv_I[i]
     if inv_m[i] > 0.0:
         v[i, 2] += h * gz
 
@@ -100,7 +101,7 @@ def _drift_at(x, dt, v0, v1, v2, lx, ly, image, x_ref, small, i):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _kick_drift(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, small, dmax):
+def _kick_drift(x, v, w, A, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, small, dmax):
     """First half kick and drift; per chunk the largest squared displacement d^2
     of the small bodies since the list build (dmax[c, 0]) and the largest
     d^2 - lim2 (dmax[c, 1], > 0 when a body moved beyond its half skin)."""
@@ -113,7 +114,7 @@ def _kick_drift(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, li
         dm = 0.0
         em = -np.inf
         for i in range(lo, hi):
-            _half_kick(v, w, F, T, inv_m, inv_I, h, gz, i)
+            _half_kick(v, w, A, inv_m, inv_I, h, gz, i)
             d2 = _drift(x, v, dt, lx, ly, image, x_ref, small, i)
             e = d2 - lim2[i]
             if d2 > dm:
@@ -125,25 +126,29 @@ def _kick_drift(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, li
 
 
 @njit(cache=True, inline="always")
-def _inertia_shares(S, C, inv_m, inv_I, i):
+def _inertia_shares(S, A, inv_m, inv_I, i):
     """Body i's inertia shares Z/m [1/kg], Z/I [1/(kg m^2)] from its contact
-    count Z = C[i] (at least 1), for the friction update of the next
+    count Z = A[i, A_C] (at least 1), for the friction update of the next
     force evaluation (:func:`granmech.contact.friction_factor`)."""
-    z = C[i] if C[i] > 1.0 else 1.0
+    c = A[i, A_C]
+    z = c if c > 1.0 else 1.0
     S[i, 1] = z * inv_m[i]
     S[i, 2] = z * inv_I[i]
 
 
 @njit(cache=True, inline="always")
-def _body_powers(D, T, i, v0, v1, v2, w0, w1, w2):
+def _body_powers(A, i, v0, v1, v2, w0, w1, w2):
     """Power [W] of body i's dissipative forces per channel at velocity v, spin w:
-    (normal, sliding, rolling, twisting), each -D . (v or w); the twisting
-    torque is T - (sliding + rolling torque) (see :func:`_add_i`)."""
-    pn = -(D[i, 0] * v0 + D[i, 1] * v1 + D[i, 2] * v2)
-    ps = -(D[i, 3] * v0 + D[i, 4] * v1 + D[i, 5] * v2 + D[i, 6] * w0 + D[i, 7] * w1 + D[i, 8] * w2)
-    pr = -(D[i, 9] * w0 + D[i, 10] * w1 + D[i, 11] * w2)
-    pt = -((T[i, 0] - D[i, 6] - D[i, 9]) * w0 + (T[i, 1] - D[i, 7] - D[i, 10]) * w1
-           + (T[i, 2] - D[i, 8] - D[i, 11]) * w2)
+    (normal, sliding, rolling, twisting), each -D . (v or w) with D its dissipative
+    parts A[i, A_D:]; the twisting torque is T - (sliding + rolling torque) (see
+    :func:`granmech.engine.forces._add_i`)."""
+    d = A_D
+    pn = -(A[i, d] * v0 + A[i, d + 1] * v1 + A[i, d + 2] * v2)
+    ps = -(A[i, d + 3] * v0 + A[i, d + 4] * v1 + A[i, d + 5] * v2
+           + A[i, d + 6] * w0 + A[i, d + 7] * w1 + A[i, d + 8] * w2)
+    pr = -(A[i, d + 9] * w0 + A[i, d + 10] * w1 + A[i, d + 11] * w2)
+    pt = -((A[i, A_T] - A[i, d + 6] - A[i, d + 9]) * w0 + (A[i, A_T + 1] - A[i, d + 7] - A[i, d + 10]) * w1
+           + (A[i, A_T + 2] - A[i, d + 8] - A[i, d + 11]) * w2)
     return pn, ps, pr, pt
 
 
@@ -163,13 +168,13 @@ def kick(bodies, step, x_ref, lim2, ws, then_drift):
     Per chunk, into the workspace ``ws``: a non-finite flag in ``bad``, the four
     powers in ``acc`` [W] and (with ``then_drift``) the displacement maxima in
     ``dmax`` (see :func:`_kick_drift`)."""
-    x, v, w, F, T, D, C, S, inv_m, inv_I, small, image = bodies
+    x, v, w, A, S, inv_m, inv_I, small, image = bodies
     dt, gz, lx, ly = step.dt, step.gz, step.lx, step.ly
     acc, dmax, bad = ws.acc, ws.dmax, ws.bad
     n = v.shape[0]
     nchunks = bad.shape[0]
     h = 0.5 * dt
-    ledger = D.shape[1] != 0
+    ledger = has_ledger(A)
     for c in prange(nchunks):
         lo = c * n // nchunks
         hi = (c + 1) * n // nchunks
@@ -182,18 +187,18 @@ def kick(bodies, step, x_ref, lim2, ws, then_drift):
         em = -np.inf
         for i in range(lo, hi):
             # every input into a local first: the compiler cannot know that
-            # v, F, ... do not overlap and would reload them after each store.
+            # v, A, ... do not overlap and would reload them after each store.
             # The arithmetic is that of _half_kick, term for term.
             im = inv_m[i]
             ii = inv_I[i]
-            _inertia_shares(S, C, inv_m, inv_I, i)
+            _inertia_shares(S, A, inv_m, inv_I, i)
             g = h * gz if im > 0.0 else 0.0
-            dv0 = h * F[i, 0] * im
-            dv1 = h * F[i, 1] * im
-            dv2 = h * F[i, 2] * im
-            dw0 = h * T[i, 0] * ii
-            dw1 = h * T[i, 1] * ii
-            dw2 = h * T[i, 2] * ii
+            dv0 = h * A[i, A_F] * im
+            dv1 = h * A[i, A_F + 1] * im
+            dv2 = h * A[i, A_F + 2] * im
+            dw0 = h * A[i, A_T] * ii
+            dw1 = h * A[i, A_T + 1] * ii
+            dw2 = h * A[i, A_T + 2] * ii
             v0 = v[i, 0] + dv0
             v1 = v[i, 1] + dv1
             v2 = v[i, 2] + dv2 + g
@@ -201,7 +206,7 @@ def kick(bodies, step, x_ref, lim2, ws, then_drift):
             w1 = w[i, 1] + dw1
             w2 = w[i, 2] + dw2
             if ledger:
-                a, b, e, q = _body_powers(D, T, i, v0, v1, v2, w0, w1, w2)
+                a, b, e, q = _body_powers(A, i, v0, v1, v2, w0, w1, w2)
                 pn += a
                 ps += b
                 pr += e
@@ -238,11 +243,12 @@ def kick(bodies, step, x_ref, lim2, ws, then_drift):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def half_interval_powers(v, w, F, T, D, inv_m, inv_I, dt, gz, acc):
+def half_interval_powers(v, w, A, inv_m, inv_I, dt, gz, acc):
     """Mean dissipated power [W] per channel over the half step (n, n+1/2) ahead.
 
     The kick from v_n to v_{n+1/2} is linear in time, so the mean velocity over
-    it is v_n + dt/4 (F/m + g); per chunk into acc."""
+    it is v_n + dt/4 (F/m + g); F, T and the dissipative parts from the
+    accumulator A; per chunk into acc."""
     n = v.shape[0]
     nchunks = acc.shape[0]
     q = 0.25 * dt
@@ -256,9 +262,9 @@ def half_interval_powers(v, w, F, T, D, inv_m, inv_I, dt, gz, acc):
         for i in range(lo, hi):
             g3 = q * gz if inv_m[i] > 0.0 else 0.0
             a, b, e, g = _body_powers(
-                D, T, i, v[i, 0] + q * F[i, 0] * inv_m[i], v[i, 1] + q * F[i, 1] * inv_m[i],
-                v[i, 2] + q * F[i, 2] * inv_m[i] + g3, w[i, 0] + q * T[i, 0] * inv_I[i],
-                w[i, 1] + q * T[i, 1] * inv_I[i], w[i, 2] + q * T[i, 2] * inv_I[i])
+                A, i, v[i, 0] + q * A[i, A_F] * inv_m[i], v[i, 1] + q * A[i, A_F + 1] * inv_m[i],
+                v[i, 2] + q * A[i, A_F + 2] * inv_m[i] + g3, w[i, 0] + q * A[i, A_T] * inv_I[i],
+                w[i, 1] + q * A[i, A_T + 1] * inv_I[i], w[i, 2] + q * A[i, A_T + 2] * inv_I[i])
             pn += a
             ps += b
             pr += e
@@ -345,12 +351,12 @@ def advance(nsteps, bodies, step, p, lists, x_ref, lim2, large, ws):
     The second half kick of a step and the first of the next use the same
     forces; they are made in one pass with the drift (:func:`kick`).
     """
-    x, v, w, F, T, D, C, S, inv_m, inv_I, small, image = bodies
+    x, v, w, A, S, inv_m, inv_I, small, image = bodies
     dt, gz, lx, ly, skin_large, d_small_at_large_build = step
     dmax = ws.dmax
     if nsteps <= 0:
         return 0, DONE
-    _kick_drift(x, v, w, F, T, D, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, small, dmax)
+    _kick_drift(x, v, w, A, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, small, dmax)
     for s in range(nsteps):
         status = _must_rebuild(x, dmax, large.ids, large.x_ref, lx, ly, skin_large,
                                d_small_at_large_build)

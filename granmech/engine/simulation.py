@@ -17,7 +17,7 @@ from ..material import Material, ParameterError
 from ..state import ARRAY_FIELDS, State
 from ..timestep import V_MAX_DEFAULT, check_timestep, default_timestep
 from .energy import contact_counts, potential_energy
-from .forces import N_LEDGER, add_large_forces, compute_forces
+from .forces import A_C, A_D, A_F, A_T, N_ACC, N_ACC_LEDGER, N_LEDGER, add_large_forces, compute_forces
 from .bundles import Bodies, LargeLists, Step, Workspace
 from .kick import DONE, NCHUNKS, NONFINITE, REBUILD, REBUILD_LARGE, advance, force_kick, half_interval_powers
 from .neighbors import NeighborList
@@ -116,18 +116,19 @@ class Simulation:
         self.nlist = NeighborList(state.radius, state.box, self.skin, self.skin_large,
                                   nchunks=FORCE_CHUNKS, quiet_skin=self.quiet_skin,
                                   lead=LIST_LEAD)
-        self.F = np.zeros((state.n, 3))
-        self.T = np.zeros((state.n, 3))
         self.work = np.zeros(N_CHANNELS)
         self.ledger = bool(ledger)
+        #: what the force loop adds into, one row per body (columns: A_F ... in
+        #: :mod:`granmech.engine.forces`); F, T, C and D are views of it: forces [N],
+        #: torques [N m], contact counts at the last force evaluation and, with the
+        #: ledger, the 12 dissipative parts ((N, 0) without)
+        self.A = np.zeros((state.n, N_ACC_LEDGER if self.ledger else N_ACC))
+        self._views()
         #: wall time [s] spent by :meth:`run` in the compiled stepping loop and in
         #: the list builds (the rest of a run is Python between compiled calls)
         self.seconds = {"stepping": 0.0, "lists": 0.0}
-        self.D = np.zeros((state.n, N_LEDGER if self.ledger else 0))
-        #: contacts of every body at the last force evaluation, and per body its
-        #: radius and the inertia shares (Z/m, Z/I) that the next evaluation uses
-        #: in the friction update
-        self.C = np.zeros(state.n)
+        #: per body its radius and the inertia shares (Z/m, Z/I) that the next
+        #: force evaluation uses in the friction update
         self.S = np.zeros((state.n, 3))
         #: what the kernels accumulate: the work per channel (self.work), per-chunk
         #: powers, displacement maxima and non-finite flags
@@ -142,6 +143,13 @@ class Simulation:
             self.compute_forces()
             # the first half kick (v_0 -> v_1/2) uses these forces: book its work
             self.work[:] = self._ahead()
+
+    def _views(self) -> None:
+        A = self.A
+        self.F = A[:, A_F:A_F + 3]
+        self.T = A[:, A_T:A_T + 3]
+        self.C = A[:, A_C]
+        self.D = A[:, A_D:A_D + N_LEDGER] if self.ledger else np.zeros((A.shape[0], 0))
 
     def held(self) -> np.ndarray:
         """Mask of the bodies held fixed."""
@@ -206,7 +214,7 @@ class Simulation:
             arr = getattr(self.state, name)
             arr[...] = arr[perm]
         # x_ref too: the next build compares the positions with it (quiet_skin)
-        for arr in (self.F, self.T, self.D, self.C, self.S, self.inv_m, self.inv_I, self.nlist.x_ref):
+        for arr in (self.A, self.S, self.inv_m, self.inv_I, self.nlist.x_ref):
             arr[...] = arr[perm]
         self.nlist.set_radii(self.state.radius)
 
@@ -239,8 +247,7 @@ class Simulation:
         """The compiled kernels' bundles of the current arrays (:mod:`granmech.engine.bundles`;
         make them anew after a run: bodies are reordered and lists replaced)."""
         s, nl = self.state, self.nlist
-        bodies = Bodies(s.x, s.v, s.omega, self.F, self.T, self.D, self.C, self.S, self.inv_m, self.inv_I,
-                        nl.small, s.image)
+        bodies = Bodies(s.x, s.v, s.omega, self.A, self.S, self.inv_m, self.inv_I, nl.small, s.image)
         lx, ly = s.box.periods                  # 0 in an open direction
         step = Step(float(self.dt), float(self.gravity), lx, ly, float(self.skin_large),
                     float(self._d_small_at_large_build))
@@ -311,7 +318,7 @@ class Simulation:
             return np.zeros(N_CHANNELS)
         s = self.state
         acc = np.zeros_like(self.workspace.acc)
-        half_interval_powers(s.v, s.omega, self.F, self.T, self.D, self.inv_m, self.inv_I,
+        half_interval_powers(s.v, s.omega, self.A, self.inv_m, self.inv_I,
                               self.dt, self.gravity, acc)
         return 0.5 * self.dt * acc.sum(axis=0)
 
