@@ -3,6 +3,7 @@
 
     python3 benchmarks/perf_profile.py --n 50000 --steps 2500
     python3 benchmarks/perf_profile.py --annotate force_loop --top 30
+    python3 benchmarks/perf_profile.py --from-run phase_15us.h5 --steps 1500   # a late phase (whole_run.py)
 
 perf cannot name numba's JIT code: its samples fall in anonymous memory.
 This script compiles the kernels afresh (a temporary numba cache, so that
@@ -103,6 +104,8 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=2500, help="steps recorded")
     ap.add_argument("--warmup", type=int, default=300)
     ap.add_argument("--no-ledger", action="store_true", help="run without the energy ledger")
+    ap.add_argument("--from-run", metavar="FILE.h5", help="profile from this impact run file's checkpoint "
+                    "(e.g. a phase file of whole_run.py: a late phase) instead of the bench state")
     ap.add_argument("--annotate", choices=sorted(KERNELS), help="hottest instructions of a kernel")
     ap.add_argument("--top", type=int, default=25, help="rows of each table")
     ap.add_argument("--out", default=None, help="perf.data path (default: a temporary file)")
@@ -112,13 +115,18 @@ def main(argv=None) -> int:
             print(f"perf_profile: '{tool}' is not installed (Debian: linux-perf, binutils)", file=sys.stderr)
             return 2
 
-    from granmech.bench import bench_state
-    from granmech.engine import Simulation
-    from granmech.material import Material
+    if a.from_run:
+        import whole_run
+        sim = whole_run.restore_simulation(a.from_run, ledger=not a.no_ledger)
+    else:
+        from granmech.bench import bench_state
+        from granmech.engine import Simulation
+        from granmech.material import Material
 
-    mat = Material()
-    state, _ = bench_state(mat, phi=a.phi, n=a.n)
-    sim = Simulation(state, mat, ledger=not a.no_ledger)
+        mat = Material()
+        state, _ = bench_state(mat, phi=a.phi, n=a.n)
+        sim = Simulation(state, mat, ledger=not a.no_ledger)
+    state = sim.state
     print(f"{state.n} bodies; compiling and warming up ({a.warmup} steps) ...", flush=True)
     sim.run(a.warmup)
     funcs = _functions()

@@ -22,7 +22,7 @@ import numpy as np
 
 from .config import ImpactConfig
 from .engine import Simulation
-from .io import LEDGER, SERIES, RunRecord, load_target, read_run
+from .io import LEDGER, SERIES, Checkpoint, RunRecord, load_target, read_run
 from .material import Material, ParameterError
 from .runloop import RunLoop, check_output
 from .state import PROJECTILE, PROJECTILE_GRAIN, State
@@ -364,17 +364,27 @@ class ImpactRun(RunLoop):
         run.e_projectile0 = ck.e_projectile0
         run.next_frame_t = ck.next_frame_t
         run.projectile_radius = float(rec.extras["projectile_radius"])
-        sim = Simulation.restore(ck.state, mat, dt=rec.dt, v_max=max(30.0, 2.0 * cfg.v),
-                                 skin=cfg.skin_R * mat.radius, quiet_skin=cfg.quiet_skin_R * mat.radius,
-                                 skin_large=cfg.skin_large_R * mat.radius, gravity=cfg.gravity,
-                                 x_ref=ck.x_ref, x_large_build=ck.x_large_build, half_skin=ck.half_skin,
-                                 F=ck.F, T=ck.T, D=ck.D, work=ck.work,
-                                 builds=ck.builds, large_builds=ck.large_builds,
-                                 d_small_at_large_build=ck.d_small_at_large_build,
-                                 held=ck.held if ck.held.any() else None)
-        sim.e0 = ck.e0
-        run.sim = sim
+        run.sim = restore_simulation(ck, mat, cfg, rec.dt)
         return run
+
+
+def restore_simulation(checkpoint: Checkpoint, material: Material, config: ImpactConfig, dt: float,
+                       ledger: bool = True) -> Simulation:
+    """The engine of an impact run at its checkpoint, continuing bit for bit (as
+    :meth:`ImpactRun.resume` continues it); ``ledger=False`` without the energy ledger
+    (the same trajectory, for timing).  dt [s] is the run's time step (``RunRecord.dt``).
+    The checkpoint's state is advanced in place by the simulation."""
+    ck, R = checkpoint, material.radius
+    sim = Simulation.restore(ck.state, material, dt=dt, v_max=max(30.0, 2.0 * config.v),
+                             skin=config.skin_R * R, quiet_skin=config.quiet_skin_R * R,
+                             skin_large=config.skin_large_R * R, gravity=config.gravity,
+                             x_ref=ck.x_ref, x_large_build=ck.x_large_build, half_skin=ck.half_skin,
+                             F=ck.F, T=ck.T, D=ck.D, work=ck.work,
+                             builds=ck.builds, large_builds=ck.large_builds,
+                             d_small_at_large_build=ck.d_small_at_large_build,
+                             held=ck.held if ck.held.any() else None, ledger=ledger)
+    sim.e0 = ck.e0
+    return sim
 
 
 def setup_impact(target, config: ImpactConfig, out: str | Path, overwrite: bool = False) -> ImpactRun:
