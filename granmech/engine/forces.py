@@ -14,6 +14,7 @@ from numba import njit, prange
 
 from ..contact import N_PAIR_RESULTS, pair_interaction, params_in_registers
 from .neighbors import closer_than, minimum_image
+from .prefetch import prefetch_row
 
 #: dissipative components per body kept for the energy ledger (see :func:`_add_i`)
 N_LEDGER = 12
@@ -184,6 +185,20 @@ def _flush(buf, bi, bj, nb, p, A):
         _add_j(A, bj[k], res, k, BLK, 1)
 
 
+#: pairs ahead whose partner rows the force loop asks the cache for (:func:`_prefetch_body`)
+AHEAD = 8
+
+
+@njit(cache=True, inline="always")
+def _prefetch_body(x, v, w, S, A, j):
+    """Hint the rows of body j that a pair reads (x, v, w, S) and adds into (A)."""
+    prefetch_row(x, j)
+    prefetch_row(v, j)
+    prefetch_row(w, j)
+    prefetch_row(S, j)
+    prefetch_row(A, j)
+
+
 @njit(cache=True, inline="always")
 def _push(buf, bi, bj, nb, x, v, w, S, i, j, lx, ly, p, A):
     """Gather pair (i, j) into column nb of the block; the new fill: nb + 1 if
@@ -209,6 +224,8 @@ def _pairs_in_blocks(x, v, w, S, pi, pj, k0, k1, lx, ly, p, A, buf, bi, bj):
     of BLK overlapping pairs are evaluated in SIMD lanes and added in order."""
     nb = 0
     for k in range(k0, k1):
+        if k + AHEAD < k1:
+            _prefetch_body(x, v, w, S, A, pj[k + AHEAD])
         nb = _push(buf, bi, bj, nb, x, v, w, S, pi[k], pj[k], lx, ly, p, A)
     if nb > 0:
         _flush(buf, bi, bj, nb, p, A)
@@ -222,6 +239,10 @@ def _one_side_in_blocks(x, v, w, S, pi, pj, order, q0, q1, j_side, lx, ly, p, A,
     the same results -- BLK at a time, added in order."""
     nb = 0
     for q in range(q0, q1):
+        if q + AHEAD < q1:
+            ka = order[q + AHEAD] if j_side else q + AHEAD
+            _prefetch_body(x, v, w, S, A, pi[ka])
+            _prefetch_body(x, v, w, S, A, pj[ka])
         k = order[q] if j_side else q
         i = pi[k]
         j = pj[k]

@@ -145,6 +145,7 @@ class Simulation:
             self.work[:] = self._ahead()
 
     def _views(self) -> None:
+        """F, T, C and D as views of the accumulator A (the arrays the run files store)."""
         A = self.A
         self.F = A[:, A_F:A_F + 3]
         self.T = A[:, A_T:A_T + 3]
