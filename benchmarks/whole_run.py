@@ -59,7 +59,6 @@ import math
 import os
 import shlex
 import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -76,7 +75,6 @@ from granmech.bench import kernel_times  # noqa: E402
 from granmech.config import ImpactConfig  # noqa: E402
 from granmech.engine import Simulation  # noqa: E402
 from granmech.impact import ImpactRun, setup_impact  # noqa: E402
-from granmech.impact import restore_simulation as restore  # noqa: E402
 from granmech.io import read_run  # noqa: E402
 from granmech.material import Material  # noqa: E402
 from granmech.runloop import RunLoop  # noqa: E402
@@ -91,27 +89,13 @@ PARTS = ("forces", "kick_ledger", "lists", "io", "ledger_samples", "python")
 
 
 # ------------------------------------------------------------------ provenance
-def _git(path: str, *args: str) -> str | None:
-    try:
-        return subprocess.run(["git", "-C", path, *args], check=True, capture_output=True,
-                              text=True).stdout.rstrip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
-
-
 def provenance(argv: list[str]) -> dict:
-    """Which code ran where: granmech's path and revision (HEAD, dirty flag, changed paths),
-    numba version, threads, cores, date and the command line."""
-    import granmech
+    """Which code ran where (``peer_benchmark.code_under_test``: granmech's path, its checkout's
+    revision and dirty flag, numba and numpy versions), threads, cores, date and the command line."""
     import numba
 
-    path = os.path.dirname(os.path.abspath(granmech.__file__))
-    status = _git(path, "status", "--porcelain")
-    return {**peer_benchmark.code_under_test(), "granmech_path": path, "git_head": _git(path, "rev-parse", "HEAD"),
-            "git_dirty": None if status is None else bool(status),
-            "git_status": None if status is None else status.splitlines(),
-            "numba_version": numba.__version__, "threads": numba.get_num_threads(),
-            "cpu_count": os.cpu_count(), "date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
+    return {**peer_benchmark.code_under_test(), "threads": numba.get_num_threads(), "cpu_count": os.cpu_count(),
+            "date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
             "command": shlex.join(["python3", "benchmarks/whole_run.py", *argv])}
 
 
@@ -322,10 +306,8 @@ def run_mode(a, argv) -> dict:
 # ------------------------------------------------------------------ short mode
 def restore_simulation(path: str | Path, ledger: bool = True) -> Simulation:
     """The engine at a run file's checkpoint, with or without the energy ledger
-    (``granmech.impact.restore_simulation``); the file is only read."""
-    rec = read_run(path, finished=True)
-    return restore(rec.checkpoint, rec.material, ImpactConfig.from_dict(json.loads(rec.config_json)), rec.dt,
-                   ledger=ledger)
+    (``peer_benchmark.restore_simulation``); the file is only read."""
+    return peer_benchmark.restore_simulation(peer_benchmark.load_run_file(str(path)), ledger=ledger)
 
 
 def timed_steps(sim: Simulation, steps: int) -> dict:
