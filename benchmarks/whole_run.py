@@ -32,6 +32,14 @@ and without ``io``; the end reason, t_end, steps and the ledger's closure |total
 initial projectile energy.  The kernel timings restore the state (the run goes on bit for bit)
 and, like the ``--save-at`` copies, are kept out of the windows' wall time.
 
+The machine's speed drifts over a 20-minute run, by more than the phases differ, so every
+window is also set against the early phase at the same moment: the phase file of the first
+``--save-at`` time is restored once, and after every window (outside it) ``--reference-steps``
+more of its steps are timed (``reference`` in each window; the probe moves on by that many steps
+each time, so it stays in the early phase).  ``against_reference`` is the wall time the early
+phase would have needed for the run's grain-steps, window by window at the rate just measured,
+over the run's wall time: the whole run against the early phase with the drift taken out.
+
 ``--save-at T1,T2,...`` [µs]: at the first sample at or after each time the run file is written
 with its checkpoint (an extra write, not timed) and copied to ``<outdir>/phase_<T>us.h5``: the
 same states at the same times for ``short`` mode and for the LAMMPS peer benchmark (the JSON's
@@ -211,14 +219,19 @@ def instrument(run: RunLoop) -> dict:
 class WindowRecorder:
     """The progress callback of the timed run: closes a window at the first sample at or past
     each multiple of ``window_us`` [µs] (the last one when the run ends) and writes the phase
-    files of ``save_at_us`` [µs].  The kernel timings and the phase copies are kept out of the
-    windows."""
+    files of ``save_at_us`` [µs].  With ``reference_steps`` > 0, the phase file of the first
+    save-at time becomes the reference: its state is restored once and, after every window,
+    timed over ``reference_steps`` more steps (:func:`reference_probe`).  The kernel timings,
+    the probes and the phase copies are kept out of the windows."""
 
-    def __init__(self, run: ImpactRun, io: dict, window_us: float, save_at_us, outdir: Path):
+    def __init__(self, run: ImpactRun, io: dict, window_us: float, save_at_us, outdir: Path,
+                 reference_steps: int = 0):
         self.run, self.io, self.window_s, self.outdir = run, io, window_us * US, Path(outdir)
         self.pending = sorted(save_at_us)
         self.next_end = self.window_s
         self.windows, self.phases = [], []
+        self.reference_steps = int(reference_steps)
+        self.reference = None
         self._open()
 
     def _open(self) -> None:
@@ -242,7 +255,10 @@ class WindowRecorder:
         end = counters(sim, self.io)
         kernel = kernel_times(sim)
         pairs = self.pairs or [sim.nlist.stats.pairs]
-        self.windows.append(stretch(self.start, end, self.excluded, pairs, kernel, sim.state.n))
+        window = stretch(self.start, end, self.excluded, pairs, kernel, sim.state.n)
+        if self.reference is not None:
+            window["reference"] = reference_probe(self.reference, self.reference_steps)
+        self.windows.append(window)
         self._open()
 
     def _save_phase(self, t_us: float) -> None:
@@ -252,7 +268,38 @@ class WindowRecorder:
         shutil.copyfile(self.run.out, path)
         st = self.run.state
         self.phases.append({"save_at_us": t_us, "t_us": st.time / US, "step": st.step, "path": str(path.resolve())})
+        if self.reference_steps > 0 and self.reference is None:
+            self.reference = restore_simulation(path)
+            self.reference.run(20)          # its first list build, outside every probe
         self.excluded += time.perf_counter() - t0
+
+
+def reference_probe(sim: Simulation, steps: int) -> dict:
+    """``steps`` more steps of the reference state ``sim`` timed: the early-phase engine's
+    grain-steps/s at this moment of the machine's day, next to a window measured just before.
+    It starts at its phase time and moves on by ``steps`` per probe, so it stays in the early
+    phase (11 probes of 300 steps: 0.4 µs)."""
+    a = counters(sim)
+    sim.run(steps)
+    b = counters(sim)
+    wall = b["wall_s"] - a["wall_s"]
+    return {"t_us": b["t_s"] / US, "steps": steps, "wall_s": wall, "grain_steps_per_s": sim.state.n * steps / wall,
+            "others_busy": others_busy(a, b)}
+
+
+def drift_corrected(windows: list[dict], n: int) -> dict | None:
+    """The whole run against the early-phase engine at the same moments: the wall time the
+    reference would have needed for each window's grain-steps, summed, over the run's wall time
+    (the windows with a reference probe).  A machine that slows down slows both alike, so the
+    ratio keeps only what the run's phases cost; None without probes."""
+    probed = [w for w in windows if w.get("reference") and w["steps"]]
+    if not probed:
+        return None
+    need = sum(n * w["steps"] / w["reference"]["grain_steps_per_s"] for w in probed)
+    took = sum(w["wall_s"] for w in probed)
+    return {"ratio": need / took, "windows": len(probed), "of_windows": len(windows),
+            "grain_steps_per_s": n * sum(w["steps"] for w in probed) / took,
+            "reference_grain_steps_per_s": n * sum(w["steps"] for w in probed) / need}
 
 
 def ledger_closure(ledger: dict, e_projectile0: float) -> dict:
@@ -262,11 +309,12 @@ def ledger_closure(ledger: dict, e_projectile0: float) -> dict:
     return {"final": float(dev[-1]), "max": float(dev.max()), "samples": len(total)}
 
 
-def timed_run(run: ImpactRun, window_us: float, save_at_us, outdir: Path) -> dict:
+def timed_run(run: ImpactRun, window_us: float, save_at_us, outdir: Path, reference_steps: int = 0) -> dict:
     """Run the impact to its end with windows of ``window_us`` and the phase files of
-    ``save_at_us`` [µs] in ``outdir``; the run's report."""
+    ``save_at_us`` [µs] in ``outdir`` (and the reference probes: :class:`WindowRecorder`);
+    the run's report."""
     io = instrument(run)
-    rec = WindowRecorder(run, io, window_us, save_at_us, outdir)
+    rec = WindowRecorder(run, io, window_us, save_at_us, outdir, reference_steps)
     t0 = time.perf_counter()
     res = run.run(progress=rec)
     rec.close()
@@ -281,6 +329,7 @@ def timed_run(run: ImpactRun, window_us: float, save_at_us, outdir: Path) -> dic
             "grain_steps_per_s": n * steps / wall, "grain_steps_per_s_without_io": n * steps / (wall - io_s),
             "seconds": {k: sum(w["seconds"][k] for w in rec.windows) for k in PARTS},
             "ledger_closure": ledger_closure(run.ledger, run.e_projectile0),
+            "against_reference": drift_corrected(rec.windows, n),
             "list_builds": run.sim.nlist.stats.builds, "windows": rec.windows, "phases": rec.phases,
             "phases_not_reached_us": list(rec.pending), "run_file": str(Path(run.out).resolve())}
 
@@ -297,7 +346,7 @@ def run_mode(a, argv) -> dict:
            "n_grains": len(target.positions),
            "target_build_s": t_build}
     out["busy_before"] = busy_check(a.busy_seconds, a.max_busy)
-    out.update(timed_run(run, a.window, a.save_at, outdir))
+    out.update(timed_run(run, a.window, a.save_at, outdir, a.reference_steps))
     out["busy_after"] = busy_check(a.busy_seconds, a.max_busy)
     out["machine_busy"] = out["busy_before"]["machine_busy"] or out["busy_after"]["machine_busy"]
     return out
@@ -400,15 +449,23 @@ def _code_line(out: dict) -> str:
 def print_run(out: dict) -> None:
     print(f"{_code_line(out)}, {out['bodies']} bodies, dt = {out['dt_s']:.4g} s")
     print(f"{'t [us]':>15} {'steps':>7} {'grain-steps/s':>13} {'pairs/body':>10} {'(mean)':>6} "
-          f"{'steps/build':>11}  {SPLIT_HEAD}  others")
+          f"{'steps/build':>11}  {SPLIT_HEAD}  others  {'reference':>9} {'ratio':>5}")
     for w in out["windows"]:
+        ref = w.get("reference")
+        rel = (w["grain_steps_per_s"] / ref["grain_steps_per_s"]) if ref and w["grain_steps_per_s"] else None
         print(f"{w['t_start_us']:7.3f}-{w['t_end_us']:<7.3f} {w['steps']:7d} {_num(w['grain_steps_per_s'], '13.3e')} "
               f"{w['pairs_per_body']:10.3f} {w['pairs_per_body_mean']:6.3f} {_num(w['steps_per_build'], '11.1f')}  "
-              f"{_pct(w['time_split'])}  {_num(w['others_busy'], '.2f')}")
+              f"{_pct(w['time_split'])}  {_num(w['others_busy'], '6.2f')}  "
+              f"{_num(ref and ref['grain_steps_per_s'], '9.3e')} {_num(rel, '5.3f')}")
     sec = out["seconds"]
     print(f"whole run: {out['steps']} steps to t = {out['t_end_us']:.3f} us ({out['end_reason']}), wall "
           f"{out['wall_s']:.2f} s: {out['grain_steps_per_s']:.3e} grain-steps/s; without I/O "
           f"({sec['io']:.2f} s) {out['grain_steps_per_s_without_io']:.3e}")
+    ref = out.get("against_reference")
+    if ref:
+        print(f"against the early phase ({out['phases'][0]['save_at_us']:g} us) timed after each window: "
+              f"{ref['ratio']:.3f} ({ref['windows']} of {ref['of_windows']} windows; run "
+              f"{ref['grain_steps_per_s']:.3e}, reference {ref['reference_grain_steps_per_s']:.3e} grain-steps/s)")
     lc = out["ledger_closure"]
     print(f"energy ledger closure |total - first| / E_projectile: final {lc['final']:.2e}, max {lc['max']:.2e}")
     for ph in out["phases"]:
@@ -462,6 +519,8 @@ def parser() -> argparse.ArgumentParser:
     g.add_argument("--t-max", type=float, default=None, help="cap of simulated time [us] (default: ImpactConfig's)")
     g.add_argument("--window", type=float, default=2.0, help="window of simulated time [us]")
     g.add_argument("--save-at", type=_times, default=[0.2, 5.0, 15.0], help="phase files at these times [us]")
+    g.add_argument("--reference-steps", type=int, default=300,
+                   help="steps of the first phase file's state timed after every window (0: none)")
     g = ap.add_argument_group("short mode")
     g.add_argument("--phases", nargs="+", help="phase files or directories of them (default: --outdir)")
     g.add_argument("--steps", type=int, default=2000, help="timed steps per round")

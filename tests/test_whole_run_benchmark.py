@@ -2,7 +2,8 @@
 
 What can fail: the windows must cover the run (steps add up, times contiguous), the time
 shares must be shares, the benchmark's extra work (kernel timings, phase copies) must leave the
-trajectory as the plain run has it, a phase file must resume to its step and on to the same end,
+trajectory as the plain run has it, the reference probe must time the early phase after every
+window and move on by its steps, the drift-corrected ratio must be the formula's, a phase file must resume to its step and on to the same end,
 and short mode must restart from it without modifying it and reproduce the uninterrupted run
 bit for bit (what makes the phases comparable).
 """
@@ -23,6 +24,8 @@ from granmech.impact import ImpactRun, setup_impact
 
 SCRIPT = Path(__file__).resolve().parent.parent / "benchmarks" / "whole_run.py"
 SIDE_R, T_MAX_US, WINDOW_US, SAVE_AT_US = 14.0, 0.05, 0.02, 0.02
+#: steps of the reference probe after every window
+PROBE = 10
 #: steps run after the phase in the bit-for-bit checks (two chunks of the run)
 AFTER = 20
 
@@ -52,7 +55,7 @@ def bench(target, config, tmp_path_factory):
     """The benchmarked run: (its report, the run)."""
     d = tmp_path_factory.mktemp("whole_run")
     run = setup_impact(target, config, d / "run.h5")
-    return wr.timed_run(run, WINDOW_US, [SAVE_AT_US], d), run
+    return wr.timed_run(run, WINDOW_US, [SAVE_AT_US], d, reference_steps=PROBE), run
 
 
 @pytest.fixture(scope="module")
@@ -95,6 +98,34 @@ def test_windows_cover_the_run(bench):
     assert report["seconds"]["io"] > 0 and report["seconds"]["ledger_samples"] > 0
     assert report["grain_steps_per_s_without_io"] > report["grain_steps_per_s"] > 0
     assert report["end_reason"] == "t_max" and 0 <= report["ledger_closure"]["final"] < 0.01
+
+
+def test_reference_probe_after_every_window(bench, phase):
+    """Every window (all end at or after the phase time) has its probe of the phase's state,
+    which moves on by PROBE steps each time; the whole-run figure uses them all."""
+    report, run = bench
+    probes = [w["reference"] for w in report["windows"]]
+    dt_us = report["dt_s"] / 1e-6
+    for k, p in enumerate(probes):
+        assert p["steps"] == PROBE and p["grain_steps_per_s"] > 0
+        assert p["t_us"] == pytest.approx(phase["t_us"] + (20 + PROBE * (k + 1)) * dt_us, rel=1e-9)
+    ref = report["against_reference"]
+    assert ref["windows"] == ref["of_windows"] == len(report["windows"]) and ref["ratio"] > 0
+
+
+def test_drift_correction_on_known_windows():
+    """Two probed windows and one without a probe: the reference needs 0.5 s and 2 s for the
+    windows' grain-steps, the run took 1 s and 4 s, so the ratio is 2.5 / 5; the unprobed
+    window is left out."""
+    n = 10
+    wins = [{"steps": 100, "wall_s": 1.0, "reference": {"grain_steps_per_s": n * 100 / 0.5}},
+            {"steps": 200, "wall_s": 4.0, "reference": {"grain_steps_per_s": n * 200 / 2.0}},
+            {"steps": 50, "wall_s": 9.0}]
+    out = wr.drift_corrected(wins, n)
+    assert out["ratio"] == pytest.approx(0.5) and (out["windows"], out["of_windows"]) == (2, 3)
+    assert out["grain_steps_per_s"] == pytest.approx(n * 300 / 5.0)
+    assert out["reference_grain_steps_per_s"] == pytest.approx(n * 300 / 2.5)
+    assert wr.drift_corrected(wins[2:], n) is None
 
 
 def test_benchmark_leaves_the_trajectory_alone(bench, plain):
