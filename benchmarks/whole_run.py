@@ -94,6 +94,8 @@ IO_METHODS = {"writes_s": "write", "frames_s": "_frame", "ledger_samples_s": "_s
 NO_IO = dict.fromkeys(IO_METHODS, 0.0)
 #: the parts of a stretch's wall time (shares sum to 1)
 PARTS = ("forces", "kick_ledger", "lists", "io", "ledger_samples", "python")
+#: untimed steps of the reference state once restored (its first list build)
+REFERENCE_WARMUP = 20
 
 
 # ------------------------------------------------------------------ provenance
@@ -270,7 +272,7 @@ class WindowRecorder:
         self.phases.append({"save_at_us": t_us, "t_us": st.time / US, "step": st.step, "path": str(path.resolve())})
         if self.reference_steps > 0 and self.reference is None:
             self.reference = restore_simulation(path)
-            self.reference.run(20)          # its first list build, outside every probe
+            self.reference.run(REFERENCE_WARMUP)
         self.excluded += time.perf_counter() - t0
 
 

@@ -3,9 +3,9 @@
 What can fail: the windows must cover the run (steps add up, times contiguous), the time
 shares must be shares, the benchmark's extra work (kernel timings, phase copies) must leave the
 trajectory as the plain run has it, the reference probe must time the early phase after every
-window and move on by its steps, the drift-corrected ratio must be the formula's, a phase file must resume to its step and on to the same end,
-and short mode must restart from it without modifying it and reproduce the uninterrupted run
-bit for bit (what makes the phases comparable).
+window and move on by its steps, the drift-corrected ratio must be the formula's, a phase file
+must resume to its step and on to the same end, and short mode must restart from it without
+modifying it and reproduce the uninterrupted run bit for bit (what makes the phases comparable).
 """
 
 from __future__ import annotations
@@ -103,12 +103,13 @@ def test_windows_cover_the_run(bench):
 def test_reference_probe_after_every_window(bench, phase):
     """Every window (all end at or after the phase time) has its probe of the phase's state,
     which moves on by PROBE steps each time; the whole-run figure uses them all."""
-    report, run = bench
+    report, _ = bench
     probes = [w["reference"] for w in report["windows"]]
     dt_us = report["dt_s"] / 1e-6
     for k, p in enumerate(probes):
         assert p["steps"] == PROBE and p["grain_steps_per_s"] > 0
-        assert p["t_us"] == pytest.approx(phase["t_us"] + (20 + PROBE * (k + 1)) * dt_us, rel=1e-9)
+        steps = wr.REFERENCE_WARMUP + PROBE * (k + 1)
+        assert p["t_us"] == pytest.approx(phase["t_us"] + steps * dt_us, rel=1e-9)
     ref = report["against_reference"]
     assert ref["windows"] == ref["of_windows"] == len(report["windows"]) and ref["ratio"] > 0
 
