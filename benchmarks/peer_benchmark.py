@@ -50,6 +50,7 @@ import os
 import platform
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -346,6 +347,27 @@ def median_iqr(values) -> dict:
         return {"median": None, "q1": None, "q3": None, "count": 0}
     q1, med, q3 = np.percentile(x, [25, 50, 75])
     return {"median": float(med), "q1": float(q1), "q3": float(q3), "count": int(x.size)}
+
+
+def _plain(x):
+    """numpy scalars as Python numbers in the JSON."""
+    if isinstance(x, np.generic):
+        return x.item()
+    raise TypeError(f"{type(x).__name__} is not JSON serialisable")
+
+
+def write_json(path: str, out: dict) -> None:
+    """The result ``out`` as JSON at ``path``, written atomically (a temporary file in the same
+    folder, then renamed): an interrupted benchmark leaves the previous file or none."""
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".json")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(out, fh, indent=1, default=_plain)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
 
 
 def fmt_stat(st: dict, fmt: str = ".3e") -> str:
@@ -649,8 +671,7 @@ def main(argv=None) -> int:
         print(f"WARNING: some rounds flagged: machine_busy={out['machine_busy']}, "
               f"lammps_disturbed={out['lammps_disturbed']} (per round in the JSON)")
     if a.json:
-        with open(a.json, "w") as fh:
-            json.dump(out, fh, indent=1, default=float)
+        write_json(a.json, out)
     return 0
 
 

@@ -19,7 +19,6 @@ per body] at the end.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -29,7 +28,8 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
-import whole_run  # noqa: E402  (provenance, busy_check, set_threads, quartiles)
+import peer_benchmark  # noqa: E402  (median_iqr, write_json)
+import whole_run  # noqa: E402  (provenance, busy_check, set_threads)
 
 from granmech.bench import bench_state, kernel_times  # noqa: E402
 from granmech.engine import Simulation  # noqa: E402
@@ -74,8 +74,8 @@ def report(sims: dict, rate: dict) -> dict:
     for n, sim in sims.items():
         r = np.asarray(rate[n])
         k = kernel_times(sim)
-        out[str(n)] = {"bodies": sim.state.n, "grain_steps_per_s": whole_run.quartiles(r),
-                       "ratio_to_first": whole_run.quartiles(r / first), "rounds": r.tolist(),
+        out[str(n)] = {"bodies": sim.state.n, "grain_steps_per_s": peer_benchmark.median_iqr(r),
+                       "ratio_to_first": peer_benchmark.median_iqr(r / first), "rounds": r.tolist(),
                        "kernel_ns_per_body": {key: v * 1e9 / sim.state.n for key, v in k.items()},
                        "verlet_pairs_per_body": sim.nlist.stats.pairs / sim.state.n}
     return out
@@ -109,8 +109,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{k['forces']:.0f}, {k['kick']:.0f}, {k['list_build']:.0f}")
     print(f"rounds flagged busy before they ran: {out['machine_busy_rounds']} of {a.rounds}")
     if a.json:
-        with open(a.json, "w") as fh:
-            json.dump(out, fh, indent=1)
+        peer_benchmark.write_json(a.json, out)
     return 0
 
 

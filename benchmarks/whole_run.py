@@ -62,7 +62,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import math
 import os
 import shlex
@@ -381,11 +380,6 @@ def phase_files(items: list[str]) -> list[Path]:
     return sorted(files, key=lambda p: read_run(p).checkpoint.state.time)
 
 
-def quartiles(values) -> dict:
-    q1, med, q3 = np.percentile(np.asarray(values, dtype=float), [25, 50, 75])
-    return {"median": float(med), "q1": float(q1), "q3": float(q3)}
-
-
 def summarise_rounds(rounds: list[dict], max_busy: float) -> dict:
     """Median and quartiles of the rate over the rounds, medians of pairs per body and steps per
     build, the time split of the round with the median rate; how many rounds were flagged busy
@@ -396,7 +390,7 @@ def summarise_rounds(rounds: list[dict], max_busy: float) -> dict:
 
     rates = [r["grain_steps_per_s"] for r in rounds]
     mid = int(np.argsort(rates)[len(rates) // 2])
-    return {"grain_steps_per_s": quartiles(rates), "pairs_per_body": med("pairs_per_body"),
+    return {"grain_steps_per_s": peer_benchmark.median_iqr(rates), "pairs_per_body": med("pairs_per_body"),
             "steps_per_build": med("steps_per_build"), "median_round": mid,
             "time_split": rounds[mid]["time_split"],
             "rounds_flagged_busy": sum(r["machine_busy"] for r in rounds),
@@ -532,13 +526,6 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _plain(x):
-    """numpy scalars as Python numbers in the JSON."""
-    if isinstance(x, np.generic):
-        return x.item()
-    raise TypeError(f"{type(x).__name__} is not JSON serialisable")
-
-
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     ap = parser()
@@ -553,8 +540,7 @@ def main(argv: list[str] | None = None) -> int:
     out = run_mode(a, argv) if a.mode == "run" else short_mode(a, argv)
     (print_run if a.mode == "run" else print_short)(out)
     if a.json:
-        with open(a.json, "w") as fh:
-            json.dump(out, fh, indent=1, default=_plain)
+        peer_benchmark.write_json(a.json, out)
     return 0
 
 

@@ -285,3 +285,17 @@ def test_code_under_test_names_the_checkout():
     if code["git_head"] is not None:           # the package is the granmech/ of a checkout
         assert len(code["git_head"]) == 40 and isinstance(code["git_dirty"], bool)
         assert all(p == p.strip() for p in code["git_dirty_paths"])      # whole paths, relative
+
+
+def test_result_json_is_written_atomically(tmp_path):
+    """numpy scalars become plain numbers; a result that cannot be written leaves the
+    previous file as it was and no temporary file behind."""
+    import json
+
+    path = tmp_path / "r.json"
+    peer_benchmark.write_json(str(path), {"rate": np.float64(2.5), "builds": np.int64(3)})
+    assert json.loads(path.read_text()) == {"rate": 2.5, "builds": 3}
+    with pytest.raises(TypeError):
+        peer_benchmark.write_json(str(path), {"bad": object()})
+    assert json.loads(path.read_text()) == {"rate": 2.5, "builds": 3}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.json"]
