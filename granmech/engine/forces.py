@@ -5,6 +5,10 @@ overlaps (no branch); a full block runs :func:`granmech.contact.pair_interaction
 on all its columns at once, and the results are added to both bodies.  Each of
 the fixed body ranges writes only its own bodies, so the forces are the same
 for any number of threads (ARCHITECTURE.md, "The force loop").
+
+Every index into the bodies' arrays and the block buffer is unsigned (``U``):
+numba then leaves out its negative-index wraparound, a compare and a select
+at every access, which it cannot prove away for indices read from the lists.
 """
 
 from __future__ import annotations
@@ -42,6 +46,10 @@ def touching(x, radius, i, j, lx, ly):
 #: pairs per block of the vectorised force loop (a literal size: the compiler
 #: then proves that the rows of the block buffer do not overlap)
 BLK = 64
+#: the unsigned index type of the force loop, and its constants (numba freezes
+#: them as uint64 values)
+U = np.uint64
+U0, U1, UBLK = U(0), U(1), U(BLK)
 #: rows of the block buffer: inputs (separation 3, velocities 6, spins 6,
 #: radii 2, inertia shares 4) and the pair's results used by the integrator
 #: (NRES, see _add_i)
@@ -55,32 +63,38 @@ R_F, R_TI, R_TJ, R_DAMP, R_SLIDE, R_SLIDE_TI, R_SLIDE_TJ, R_ROLL = 0, 3, 6, 9, 1
 
 
 @njit(cache=True, inline="always")
+def _at(row, k):
+    """Index of column k (unsigned) of row ``row`` of the block buffer."""
+    return U(row * BLK) + k
+
+
+@njit(cache=True, inline="always")
 def _gather(buf, k, x, v, w, S, i, j, lx, ly):
-    """Inputs of pair (i, j) into column k of the block buffer; 1 if the two
-    bodies overlap, else 0.  S (N, 3) holds each body's radius [m] and its
-    inertia shares Z/m [1/kg], Z/I [1/(kg m^2)] of the friction update
-    (one row: the three values share a cache line)."""
+    """Inputs of pair (i, j) into column k of the block buffer (all three
+    unsigned); 1 if the two bodies overlap, else 0.  S (N, 3) holds each
+    body's radius [m] and its inertia shares Z/m [1/kg], Z/I [1/(kg m^2)] of
+    the friction update (one row: the three values share a cache line)."""
     dx = minimum_image(x[i, 0] - x[j, 0], lx)
     dy = minimum_image(x[i, 1] - x[j, 1], ly)
     dz = x[i, 2] - x[j, 2]
     ri = S[i, 0]
     rj = S[j, 0]
-    buf[0 * BLK + k] = dx
-    buf[1 * BLK + k] = dy
-    buf[2 * BLK + k] = dz
+    buf[_at(0, k)] = dx
+    buf[_at(1, k)] = dy
+    buf[_at(2, k)] = dz
     for m in range(3):
-        buf[(3 + m) * BLK + k] = v[i, m]
-        buf[(6 + m) * BLK + k] = v[j, m]
-        buf[(9 + m) * BLK + k] = w[i, m]
-        buf[(12 + m) * BLK + k] = w[j, m]
-    buf[15 * BLK + k] = ri
-    buf[16 * BLK + k] = rj
-    buf[17 * BLK + k] = S[i, 1]
-    buf[18 * BLK + k] = S[i, 2]
-    buf[19 * BLK + k] = S[j, 1]
-    buf[20 * BLK + k] = S[j, 2]
+        buf[_at(3 + m, k)] = v[i, m]
+        buf[_at(6 + m, k)] = v[j, m]
+        buf[_at(9 + m, k)] = w[i, m]
+        buf[_at(12 + m, k)] = w[j, m]
+    buf[_at(15, k)] = ri
+    buf[_at(16, k)] = rj
+    buf[_at(17, k)] = S[i, 1]
+    buf[_at(18, k)] = S[i, 2]
+    buf[_at(19, k)] = S[j, 1]
+    buf[_at(20, k)] = S[j, 2]
     rs = ri + rj
-    return 1 if dx * dx + dy * dy + dz * dz < rs * rs else 0
+    return U1 if dx * dx + dy * dy + dz * dz < rs * rs else U0
 
 
 @njit(cache=True, error_model="numpy")
@@ -136,9 +150,9 @@ def _pair_block(buf, p):
 
 
 @njit(cache=True, inline="always")
-def _add_i(A, i, r, k, sm, sk):
-    """Add body i's share of pair k's results r[m * sm + k * sk], m < NRES (the rows
-    R_F, R_TI, ... of the block buffer) to its row of the accumulator A: force,
+def _add_i(A, i, r, k):
+    """Add body i's share of the results of column k, r[_at(m, k)], m < NRES (the
+    rows R_F, R_TI, ... of the block buffer) to its row of the accumulator A: force,
     torque, one contact, and with the ledger the dissipative parts
     A[i, A_D:A_D+12]: normal damping force [0:3], sliding force [3:6], sliding
     torque [6:9], rolling torque [9:12].
@@ -148,31 +162,31 @@ def _add_i(A, i, r, k, sm, sk):
     Without the ledger A has N_ACC columns and the dissipative parts are skipped."""
     A[i, A_C] += 1.0
     for m in range(3):
-        A[i, A_F + m] += r[(R_F + m) * sm + k * sk]
-        A[i, A_T + m] += r[(R_TI + m) * sm + k * sk]
+        A[i, A_F + m] += r[_at(R_F + m, k)]
+        A[i, A_T + m] += r[_at(R_TI + m, k)]
     if not has_ledger(A):
         return
     for m in range(3):
-        A[i, A_D + m] += r[(R_DAMP + m) * sm + k * sk]
-        A[i, A_D + 3 + m] += r[(R_SLIDE + m) * sm + k * sk]
-        A[i, A_D + 6 + m] += r[(R_SLIDE_TI + m) * sm + k * sk]
-        A[i, A_D + 9 + m] += r[(R_ROLL + m) * sm + k * sk]
+        A[i, A_D + m] += r[_at(R_DAMP + m, k)]
+        A[i, A_D + 3 + m] += r[_at(R_SLIDE + m, k)]
+        A[i, A_D + 6 + m] += r[_at(R_SLIDE_TI + m, k)]
+        A[i, A_D + 9 + m] += r[_at(R_ROLL + m, k)]
 
 
 @njit(cache=True, inline="always")
-def _add_j(A, j, r, k, sm, sk):
+def _add_j(A, j, r, k):
     """Add the partner j's share of a pair's results (see :func:`_add_i`)."""
     A[j, A_C] += 1.0
     for m in range(3):
-        A[j, A_F + m] -= r[(R_F + m) * sm + k * sk]
-        A[j, A_T + m] += r[(R_TJ + m) * sm + k * sk]
+        A[j, A_F + m] -= r[_at(R_F + m, k)]
+        A[j, A_T + m] += r[_at(R_TJ + m, k)]
     if not has_ledger(A):
         return
     for m in range(3):
-        A[j, A_D + m] -= r[(R_DAMP + m) * sm + k * sk]
-        A[j, A_D + 3 + m] -= r[(R_SLIDE + m) * sm + k * sk]
-        A[j, A_D + 6 + m] += r[(R_SLIDE_TJ + m) * sm + k * sk]
-        A[j, A_D + 9 + m] -= r[(R_ROLL + m) * sm + k * sk]
+        A[j, A_D + m] -= r[_at(R_DAMP + m, k)]
+        A[j, A_D + 3 + m] -= r[_at(R_SLIDE + m, k)]
+        A[j, A_D + 6 + m] += r[_at(R_SLIDE_TJ + m, k)]
+        A[j, A_D + 9 + m] -= r[_at(R_ROLL + m, k)]
 
 
 @njit(cache=True, inline="always")
@@ -181,12 +195,13 @@ def _flush(buf, bi, bj, nb, p, A):
     _pair_block(buf, p)
     res = buf[NIN * BLK:]
     for k in range(nb):
-        _add_i(A, bi[k], res, k, BLK, 1)
-        _add_j(A, bj[k], res, k, BLK, 1)
+        _add_i(A, bi[k], res, k)
+        _add_j(A, bj[k], res, k)
 
 
 #: pairs ahead whose partner rows the force loop asks the cache for (:func:`_prefetch_body`)
 AHEAD = 8
+UAHEAD = U(AHEAD)
 
 
 @njit(cache=True, inline="always")
@@ -208,9 +223,9 @@ def _push(buf, bi, bj, nb, x, v, w, S, i, j, lx, ly, p, A):
     bi[nb] = i
     bj[nb] = j
     nb += t
-    if nb == BLK:
+    if nb == UBLK:
         _flush(buf, bi, bj, nb, p, A)
-        return 0
+        return U0
     return nb
 
 
@@ -222,12 +237,13 @@ def _pairs_in_blocks(x, v, w, S, pi, pj, k0, k1, lx, ly, p, A, buf, bi, bj):
     which only advances when the pair overlaps (no branch: the list holds
     about 1/4 of pairs in the skin, which are then overwritten); full blocks
     of BLK overlapping pairs are evaluated in SIMD lanes and added in order."""
-    nb = 0
-    for k in range(k0, k1):
-        if k + AHEAD < k1:
-            _prefetch_body(x, v, w, S, A, pj[k + AHEAD])
-        nb = _push(buf, bi, bj, nb, x, v, w, S, pi[k], pj[k], lx, ly, p, A)
-    if nb > 0:
+    nb = U0
+    end = U(k1)
+    for k in range(U(k0), end):
+        if k + UAHEAD < end:
+            _prefetch_body(x, v, w, S, A, pj[k + UAHEAD])
+        nb = _push(buf, bi, bj, nb, x, v, w, S, U(pi[k]), U(pj[k]), lx, ly, p, A)
+    if nb > U0:
         _flush(buf, bi, bj, nb, p, A)
 
 
@@ -237,27 +253,28 @@ def _one_side_in_blocks(x, v, w, S, pi, pj, order, q0, q1, j_side, lx, ly, p, A,
     k = q (i's share) or k = order[q] (j's share, ``j_side``), q0 <= q < q1,
     each evaluated as (pi[k], pj[k]) -- the same inputs from either side, so
     the same results -- BLK at a time, added in order."""
-    nb = 0
-    for q in range(q0, q1):
-        if q + AHEAD < q1:
-            ka = order[q + AHEAD] if j_side else q + AHEAD
+    nb = U0
+    end = U(q1)
+    for q in range(U(q0), end):
+        if q + UAHEAD < end:
+            ka = U(order[q + UAHEAD]) if j_side else q + UAHEAD
             _prefetch_body(x, v, w, S, A, pi[ka])
             _prefetch_body(x, v, w, S, A, pj[ka])
-        k = order[q] if j_side else q
-        i = pi[k]
-        j = pj[k]
+        k = U(order[q]) if j_side else q
+        i = U(pi[k])
+        j = U(pj[k])
         t = _gather(buf, nb, x, v, w, S, i, j, lx, ly)
         bi[nb] = j if j_side else i
         nb += t
-        if nb == BLK or (q == q1 - 1 and nb > 0):
+        if nb == UBLK or (q == end - U1 and nb > U0):
             _pair_block(buf, p)
             res = buf[NIN * BLK:]
             for kk in range(nb):
                 if j_side:
-                    _add_j(A, bi[kk], res, kk, BLK, 1)
+                    _add_j(A, bi[kk], res, kk)
                 else:
-                    _add_i(A, bi[kk], res, kk, BLK, 1)
-            nb = 0
+                    _add_i(A, bi[kk], res, kk)
+            nb = U0
 
 
 @njit(cache=True, inline="always")
@@ -301,11 +318,11 @@ def compute_forces(bodies, lists, lx, ly, p):
     for c in prange(nchunks):
         lo = c * n // nchunks
         hi = (c + 1) * n // nchunks
-        for i in range(lo, hi):
+        for i in range(U(lo), U(hi)):
             _zero_body(A, i)
         buf = np.zeros(NROW * BLK)
-        bi = np.empty(BLK, np.int32)
-        bj = np.empty(BLK, np.int32)
+        bi = np.empty(BLK, np.uint32)
+        bj = np.empty(BLK, np.uint32)
         _pairs_in_blocks(x, v, w, S, own_i, own_j, own_start[c], own_start[c + 1],
                          lx, ly, p, A, buf, bi, bj)
         _one_side_in_blocks(x, v, w, S, cross_i, cross_j, cross_by_j, cross_i_start[c],
@@ -321,12 +338,12 @@ def add_large_forces(bodies, large, lx, ly, p):
     x, v, w, A, S = bodies.x, bodies.v, bodies.w, bodies.A, bodies.S
     large_ids, large_start, large_index = large.ids, large.start, large.index
     buf = np.zeros(NROW * BLK)
-    bi = np.empty(BLK, np.int32)
-    bj = np.empty(BLK, np.int32)
-    nb = 0
+    bi = np.empty(BLK, np.uint32)
+    bj = np.empty(BLK, np.uint32)
+    nb = U0
     for b in range(large_ids.shape[0]):
-        i = large_ids[b]
+        i = U(large_ids[b])
         for q in range(large_start[b], large_start[b + 1]):
-            nb = _push(buf, bi, bj, nb, x, v, w, S, i, large_index[q], lx, ly, p, A)
-    if nb > 0:
+            nb = _push(buf, bi, bj, nb, x, v, w, S, i, U(large_index[q]), lx, ly, p, A)
+    if nb > U0:
         _flush(buf, bi, bj, nb, p, A)
