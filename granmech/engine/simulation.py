@@ -47,6 +47,12 @@ _NO_LARGE = np.zeros((0, 3))
 class Simulation:
     """The state, the material, the time step and the lists: one integrator.
 
+    The simulation keeps each body's position, velocity, angular velocity and
+    the inertia shares of the friction update in one row of :attr:`rows`, so
+    that the force loop reads a partner's inputs from two cache lines; it
+    makes ``state.x``, ``state.v`` and ``state.omega`` views of those rows
+    (arrays taken from the state before are not updated by the run).
+
     Parameters
     ----------
     state : the bodies (modified in place as the run goes)
@@ -79,6 +85,17 @@ class Simulation:
                 ids = state.ids[bad][:5].tolist()
                 raise SimulationError(f"the initial state has non-finite {name} for {int(bad.sum())} "
                                       f"bodies (ids {ids}); fix the input state")
+        #: per body one row: x [m] (columns 0:3), v [m/s] (3:6), omega [rad/s]
+        #: (6:9) and S (9:12: radius [m] and the inertia shares Z/m [1/kg],
+        #: Z/I [1/(kg m^2)] that the next force evaluation uses in the
+        #: friction update); state.x, state.v, state.omega and S are views
+        self.rows = np.empty((state.n, 12))
+        for name, col in (("x", 0), ("v", 3), ("omega", 6)):
+            view = self.rows[:, col:col + 3]
+            view[...] = getattr(state, name)
+            setattr(state, name, view)
+        self.S = self.rows[:, 9:12]
+        self.S[...] = 0.0
         self.state = state
         self.material = material
         R = material.radius
@@ -127,9 +144,6 @@ class Simulation:
         #: wall time [s] spent by :meth:`run` in the compiled stepping loop and in
         #: the list builds (the rest of a run is Python between compiled calls)
         self.seconds = {"stepping": 0.0, "lists": 0.0}
-        #: per body its radius and the inertia shares (Z/m, Z/I) that the next
-        #: force evaluation uses in the friction update
-        self.S = np.zeros((state.n, 3))
         #: what the kernels accumulate: the work per channel (self.work), per-chunk
         #: powers, displacement maxima and non-finite flags
         self.workspace = Workspace(self.work, np.zeros((NCHUNKS, N_CHANNELS)), np.zeros((NCHUNKS, 2)),
