@@ -182,3 +182,25 @@ def test_pair_law_runs_in_simd_lanes():
     ir = "\n".join(fresh.inspect_llvm().values())
     assert re.search(r"fdiv <\d+ x double>", ir), "the pair law's divisions are scalar"
     assert re.search(r"sqrt\.v\d+f64", ir), "the pair law's square roots are scalar"
+
+
+def test_force_loop_indexes_without_wraparound():
+    """The force loop indexes with unsigned integers, so numba adds no
+    negative-index wraparound (a compare with 0 and a select at each access
+    through an index read from the lists): with signed indices its compiled
+    code holds about a hundred such compares, with the same results, so only
+    this test notices."""
+    import re
+
+    from granmech.engine import forces
+
+    st = _packing(5)
+    sim = Simulation(st, MAT, dt=1e-10)
+    bodies, step, _ = sim.bundles()
+    cf = forces.compute_forces
+    opts = {k: v for k, v in cf.targetoptions.items() if k not in ("cache", "nopython")}
+    fresh = numba.njit(**opts)(cf.py_func)          # not from the cache: its IR can be read
+    fresh(bodies, sim.nlist.kernel_lists(), step.lx, step.ly, sim.params)
+    ir = "\n".join(fresh.inspect_llvm().values())
+    negative_tests = len(re.findall(r"icmp slt i64 %[\w.$\"]+, 0\b", ir))
+    assert negative_tests < 20, f"{negative_tests} negative-index tests in the force loop"

@@ -78,6 +78,25 @@ def test_cluster_is_what_it_claims(periodic_run):
     assert np.all(cc[face] == 5) and np.all(cc[~face] == 6)
 
 
+def test_state_arrays_are_views_of_the_rows():
+    """The simulation keeps x, v, omega and the inertia shares in one row per
+    body: the state's arrays are views of it, hold the input values (the
+    first list build has put the bodies in cell order) and follow the run."""
+    st = jittered_cubic_cluster(MAT, periodic=True, seed=3)
+    x0, v0, w0 = (by_id(st, a).copy() for a in (st.x, st.v, st.omega))
+    sim = Simulation(st, MAT, skin=0.15 * R0)
+    for arr in (st.x, st.v, st.omega, sim.S):
+        assert np.shares_memory(arr, sim.rows)
+    assert np.array_equal(by_id(st, st.v), v0) and np.array_equal(by_id(st, st.omega), w0)
+    assert np.array_equal(by_id(st, st.x), x0)            # a cluster inside the box: nothing wrapped
+    assert np.array_equal(sim.S[:, 0], st.radius)
+    sim.run(200)
+    for arr in (st.x, st.v, st.omega, sim.S):
+        assert np.shares_memory(arr, sim.rows)
+    assert not np.array_equal(st.v, v0)
+    assert np.array_equal(sim.rows[:, 3:6], st.v)
+
+
 def test_momentum_conserved_to_roundoff(periodic_run):
     """Pair forces are equal and opposite (docs/model.md §2.6): sum m v constant to 1e-12 of sum m|v|."""
     st = periodic_run["state"]

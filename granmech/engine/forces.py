@@ -18,7 +18,8 @@ from numba import njit, prange
 
 from ..contact import N_PAIR_RESULTS, pair_interaction, params_in_registers
 from .neighbors import closer_than, minimum_image
-from .prefetch import prefetch_row
+from .bundles import ROW_S, ROW_V, ROW_W, ROW_X
+from .prefetch import prefetch_at, prefetch_row
 
 #: dissipative components per body kept for the energy ledger (see :func:`_add_i`)
 N_LEDGER = 12
@@ -69,30 +70,31 @@ def _at(row, k):
 
 
 @njit(cache=True, inline="always")
-def _gather(buf, k, x, v, w, S, i, j, lx, ly):
+def _gather(buf, k, R, i, j, lx, ly):
     """Inputs of pair (i, j) into column k of the block buffer (all three
-    unsigned); 1 if the two bodies overlap, else 0.  S (N, 3) holds each
-    body's radius [m] and its inertia shares Z/m [1/kg], Z/I [1/(kg m^2)] of
-    the friction update (one row: the three values share a cache line)."""
-    dx = minimum_image(x[i, 0] - x[j, 0], lx)
-    dy = minimum_image(x[i, 1] - x[j, 1], ly)
-    dz = x[i, 2] - x[j, 2]
-    ri = S[i, 0]
-    rj = S[j, 0]
+    unsigned); 1 if the two bodies overlap, else 0.  R is the bodies' rows
+    (:attr:`granmech.engine.Simulation.rows`: x, v, omega and S, the radius [m]
+    and the inertia shares Z/m [1/kg], Z/I [1/(kg m^2)] of the friction
+    update; columns ROW_X ... in :mod:`granmech.engine.bundles`)."""
+    dx = minimum_image(R[i, ROW_X] - R[j, ROW_X], lx)
+    dy = minimum_image(R[i, ROW_X + 1] - R[j, ROW_X + 1], ly)
+    dz = R[i, ROW_X + 2] - R[j, ROW_X + 2]
+    ri = R[i, ROW_S]
+    rj = R[j, ROW_S]
     buf[_at(0, k)] = dx
     buf[_at(1, k)] = dy
     buf[_at(2, k)] = dz
     for m in range(3):
-        buf[_at(3 + m, k)] = v[i, m]
-        buf[_at(6 + m, k)] = v[j, m]
-        buf[_at(9 + m, k)] = w[i, m]
-        buf[_at(12 + m, k)] = w[j, m]
+        buf[_at(3 + m, k)] = R[i, ROW_V + m]
+        buf[_at(6 + m, k)] = R[j, ROW_V + m]
+        buf[_at(9 + m, k)] = R[i, ROW_W + m]
+        buf[_at(12 + m, k)] = R[j, ROW_W + m]
     buf[_at(15, k)] = ri
     buf[_at(16, k)] = rj
-    buf[_at(17, k)] = S[i, 1]
-    buf[_at(18, k)] = S[i, 2]
-    buf[_at(19, k)] = S[j, 1]
-    buf[_at(20, k)] = S[j, 2]
+    buf[_at(17, k)] = R[i, ROW_S + 1]
+    buf[_at(18, k)] = R[i, ROW_S + 2]
+    buf[_at(19, k)] = R[j, ROW_S + 1]
+    buf[_at(20, k)] = R[j, ROW_S + 2]
     rs = ri + rj
     return U1 if dx * dx + dy * dy + dz * dz < rs * rs else U0
 
@@ -205,21 +207,20 @@ UAHEAD = U(AHEAD)
 
 
 @njit(cache=True, inline="always")
-def _prefetch_body(x, v, w, S, A, j):
-    """Hint the rows of body j that a pair reads (x, v, w, S) and adds into (A)."""
-    prefetch_row(x, j)
-    prefetch_row(v, j)
-    prefetch_row(w, j)
-    prefetch_row(S, j)
+def _prefetch_body(R, A, j):
+    """Hint the rows of body j that a pair reads (R: its first and last
+    values, the row's two cache lines) and adds into (A)."""
+    prefetch_row(R, j)
+    prefetch_at(R, j, R.shape[1] - 1)
     prefetch_row(A, j)
 
 
 @njit(cache=True, inline="always")
-def _push(buf, bi, bj, nb, x, v, w, S, i, j, lx, ly, p, A):
+def _push(buf, bi, bj, nb, R, i, j, lx, ly, p, A):
     """Gather pair (i, j) into column nb of the block; the new fill: nb + 1 if
     the bodies overlap, else nb (the column is overwritten next, no branch).
     A full block is evaluated and added (fill 0)."""
-    t = _gather(buf, nb, x, v, w, S, i, j, lx, ly)
+    t = _gather(buf, nb, R, i, j, lx, ly)
     bi[nb] = i
     bj[nb] = j
     nb += t
@@ -230,7 +231,7 @@ def _push(buf, bi, bj, nb, x, v, w, S, i, j, lx, ly, p, A):
 
 
 @njit(cache=True, inline="always")
-def _pairs_in_blocks(x, v, w, S, pi, pj, k0, k1, lx, ly, p, A, buf, bi, bj):
+def _pairs_in_blocks(R, pi, pj, k0, k1, lx, ly, p, A, buf, bi, bj):
     """Add the pairs (pi[k], pj[k]), k0 <= k < k1, that overlap to both bodies.
 
     Every pair is gathered into the next free column of the block buffer,
@@ -241,14 +242,14 @@ def _pairs_in_blocks(x, v, w, S, pi, pj, k0, k1, lx, ly, p, A, buf, bi, bj):
     end = U(k1)
     for k in range(U(k0), end):
         if k + UAHEAD < end:
-            _prefetch_body(x, v, w, S, A, pj[k + UAHEAD])
-        nb = _push(buf, bi, bj, nb, x, v, w, S, U(pi[k]), U(pj[k]), lx, ly, p, A)
+            _prefetch_body(R, A, pj[k + UAHEAD])
+        nb = _push(buf, bi, bj, nb, R, U(pi[k]), U(pj[k]), lx, ly, p, A)
     if nb > U0:
         _flush(buf, bi, bj, nb, p, A)
 
 
 @njit(cache=True, inline="always")
-def _one_side_in_blocks(x, v, w, S, pi, pj, order, q0, q1, j_side, lx, ly, p, A, buf, bi):
+def _one_side_in_blocks(R, pi, pj, order, q0, q1, j_side, lx, ly, p, A, buf, bi):
     """Add one body's share of the cross-range pairs that overlap: pairs
     k = q (i's share) or k = order[q] (j's share, ``j_side``), q0 <= q < q1,
     each evaluated as (pi[k], pj[k]) -- the same inputs from either side, so
@@ -258,12 +259,12 @@ def _one_side_in_blocks(x, v, w, S, pi, pj, order, q0, q1, j_side, lx, ly, p, A,
     for q in range(U(q0), end):
         if q + UAHEAD < end:
             ka = U(order[q + UAHEAD]) if j_side else q + UAHEAD
-            _prefetch_body(x, v, w, S, A, pi[ka])
-            _prefetch_body(x, v, w, S, A, pj[ka])
+            _prefetch_body(R, A, pi[ka])
+            _prefetch_body(R, A, pj[ka])
         k = U(order[q]) if j_side else q
         i = U(pi[k])
         j = U(pj[k])
-        t = _gather(buf, nb, x, v, w, S, i, j, lx, ly)
+        t = _gather(buf, nb, R, i, j, lx, ly)
         bi[nb] = j if j_side else i
         nb += t
         if nb == UBLK or (q == end - U1 and nb > U0):
@@ -311,9 +312,9 @@ def compute_forces(bodies, lists, lx, ly, p):
     writes to another's bodies, and every body's sum is taken in a fixed
     order: the result is bit-identical whatever the number of threads.
     """
-    x, v, w, A, S = bodies.x, bodies.v, bodies.w, bodies.A, bodies.S
+    R, A = bodies.rows, bodies.A
     own_i, own_j, own_start, cross_i, cross_j, cross_i_start, cross_by_j, cross_j_start = lists
-    n = x.shape[0]
+    n = R.shape[0]
     nchunks = own_start.shape[0] - 1
     for c in prange(nchunks):
         lo = c * n // nchunks
@@ -323,11 +324,11 @@ def compute_forces(bodies, lists, lx, ly, p):
         buf = np.zeros(NROW * BLK)
         bi = np.empty(BLK, np.uint32)
         bj = np.empty(BLK, np.uint32)
-        _pairs_in_blocks(x, v, w, S, own_i, own_j, own_start[c], own_start[c + 1],
+        _pairs_in_blocks(R, own_i, own_j, own_start[c], own_start[c + 1],
                          lx, ly, p, A, buf, bi, bj)
-        _one_side_in_blocks(x, v, w, S, cross_i, cross_j, cross_by_j, cross_i_start[c],
+        _one_side_in_blocks(R, cross_i, cross_j, cross_by_j, cross_i_start[c],
                             cross_i_start[c + 1], False, lx, ly, p, A, buf, bi)
-        _one_side_in_blocks(x, v, w, S, cross_i, cross_j, cross_by_j, cross_j_start[c],
+        _one_side_in_blocks(R, cross_i, cross_j, cross_by_j, cross_j_start[c],
                             cross_j_start[c + 1], True, lx, ly, p, A, buf, bi)
 
 
@@ -335,7 +336,7 @@ def compute_forces(bodies, lists, lx, ly, p):
 def add_large_forces(bodies, large, lx, ly, p):
     """Add the pairs of the large bodies (``large``: a
     :data:`~granmech.engine.bundles.LargeLists`; serial, fixed order)."""
-    x, v, w, A, S = bodies.x, bodies.v, bodies.w, bodies.A, bodies.S
+    R, A = bodies.rows, bodies.A
     large_ids, large_start, large_index = large.ids, large.start, large.index
     buf = np.zeros(NROW * BLK)
     bi = np.empty(BLK, np.uint32)
@@ -344,6 +345,6 @@ def add_large_forces(bodies, large, lx, ly, p):
     for b in range(large_ids.shape[0]):
         i = U(large_ids[b])
         for q in range(large_start[b], large_start[b + 1]):
-            nb = _push(buf, bi, bj, nb, x, v, w, S, i, U(large_index[q]), lx, ly, p, A)
+            nb = _push(buf, bi, bj, nb, R, i, U(large_index[q]), lx, ly, p, A)
     if nb > U0:
         _flush(buf, bi, bj, nb, p, A)

@@ -168,7 +168,7 @@ def kick(bodies, step, x_ref, lim2, ws, then_drift):
     Per chunk, into the workspace ``ws``: a non-finite flag in ``bad``, the four
     powers in ``acc`` [W] and (with ``then_drift``) the displacement maxima in
     ``dmax`` (see :func:`_kick_drift`)."""
-    x, v, w, A, S, inv_m, inv_I, small, image = bodies
+    x, v, w, A, S, inv_m, inv_I, small, image, _rows = bodies
     dt, gz, lx, ly = step.dt, step.gz, step.lx, step.ly
     acc, dmax, bad = ws.acc, ws.dmax, ws.bad
     n = v.shape[0]
@@ -351,7 +351,7 @@ def advance(nsteps, bodies, step, p, lists, x_ref, lim2, large, ws):
     The second half kick of a step and the first of the next use the same
     forces; they are made in one pass with the drift (:func:`kick`).
     """
-    x, v, w, A, S, inv_m, inv_I, small, image = bodies
+    x, v, w, A, S, inv_m, inv_I, small, image, _rows = bodies
     dt, gz, lx, ly, skin_large, d_small_at_large_build = step
     dmax = ws.dmax
     if nsteps <= 0:

@@ -1,34 +1,36 @@
 """A cache hint for the compiled kernels: fetch a body's row before it is read.
 
-The force loop reads the rows of each pair's partner j from several arrays;
-in a large target those reads miss the cache.  :func:`prefetch_row` asks the
-processor to load a row a few pairs ahead (LLVM's ``llvm.prefetch``).  It is a
-hint only: it reads and changes nothing, so results are the same bit for bit.
+The force loop reads the rows of each pair's partner j; in a large target
+those reads miss the cache.  :func:`prefetch_at` asks the processor to load
+the cache line of a value a few pairs ahead (LLVM's ``llvm.prefetch``),
+:func:`prefetch_row` that of a row's first value.  It is a hint only: it
+reads and changes nothing, so results are the same bit for bit.
 """
 
 from __future__ import annotations
 
 import llvmlite.ir as ir
-from numba import types
+from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
 
 @intrinsic
-def prefetch_row(typingctx, arr, i):
-    """Hint the cache line of ``arr[i, 0]`` (a 2-D array, i an integer) into the cache."""
-    if not (isinstance(arr, types.Array) and arr.ndim == 2 and isinstance(i, types.Integer)):
+def prefetch_at(typingctx, arr, i, k):
+    """Hint the cache line of ``arr[i, k]`` (a 2-D array, i and k integers) into the cache."""
+    if not (isinstance(arr, types.Array) and arr.ndim == 2 and isinstance(i, types.Integer)
+            and isinstance(k, types.Integer)):
         return None
 
     def codegen(context, builder, signature, args):
-        aryty, ity = signature.args
+        aryty, ity, kty = signature.args
         ary = context.make_array(aryty)(context, builder, args[0])
         row = context.cast(builder, args[1], ity, types.intp)
-        zero = context.get_constant(types.intp, 0)
+        col = context.cast(builder, args[2], kty, types.intp)
         ptr = cgutils.get_item_pointer2(context, builder, data=ary.data,
                                         shape=cgutils.unpack_tuple(builder, ary.shape),
                                         strides=cgutils.unpack_tuple(builder, ary.strides),
-                                        layout=aryty.layout, inds=[row, zero], wraparound=False,
+                                        layout=aryty.layout, inds=[row, col], wraparound=False,
                                         boundscheck=False)
         i8p = ir.IntType(8).as_pointer()
         i32 = ir.IntType(32)
@@ -38,4 +40,10 @@ def prefetch_row(typingctx, arr, i):
         builder.call(fn, [builder.bitcast(ptr, i8p), ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
         return context.get_dummy_value()
 
-    return types.void(arr, i), codegen
+    return types.void(arr, i, k), codegen
+
+
+@njit(cache=True, inline="always")
+def prefetch_row(arr, i):
+    """Hint the cache line of ``arr[i, 0]`` (a 2-D array, i an integer) into the cache."""
+    prefetch_at(arr, i, 0)

@@ -18,7 +18,7 @@ from ..state import ARRAY_FIELDS, State
 from ..timestep import V_MAX_DEFAULT, check_timestep, default_timestep
 from .energy import contact_counts, potential_energy
 from .forces import A_C, A_D, A_F, A_T, N_ACC, N_ACC_LEDGER, N_LEDGER, add_large_forces, compute_forces
-from .bundles import Bodies, LargeLists, Step, Workspace
+from .bundles import ROW_S, ROW_V, ROW_W, ROW_WIDTH, ROW_X, Bodies, LargeLists, Step, Workspace
 from .kick import DONE, NCHUNKS, NONFINITE, REBUILD, REBUILD_LARGE, advance, force_kick, half_interval_powers
 from .neighbors import NeighborList
 
@@ -85,16 +85,16 @@ class Simulation:
                 ids = state.ids[bad][:5].tolist()
                 raise SimulationError(f"the initial state has non-finite {name} for {int(bad.sum())} "
                                       f"bodies (ids {ids}); fix the input state")
-        #: per body one row: x [m] (columns 0:3), v [m/s] (3:6), omega [rad/s]
-        #: (6:9) and S (9:12: radius [m] and the inertia shares Z/m [1/kg],
-        #: Z/I [1/(kg m^2)] that the next force evaluation uses in the
-        #: friction update); state.x, state.v, state.omega and S are views
-        self.rows = np.empty((state.n, 12))
-        for name, col in (("x", 0), ("v", 3), ("omega", 6)):
+        #: per body one row: x [m], v [m/s], omega [rad/s] and S (radius [m] and
+        #: the inertia shares Z/m [1/kg], Z/I [1/(kg m^2)] that the next force
+        #: evaluation uses in the friction update); columns ROW_X ... in
+        #: :mod:`granmech.engine.bundles`; state.x, state.v, state.omega and S are views
+        self.rows = np.empty((state.n, ROW_WIDTH))
+        for name, col in (("x", ROW_X), ("v", ROW_V), ("omega", ROW_W)):
             view = self.rows[:, col:col + 3]
             view[...] = getattr(state, name)
             setattr(state, name, view)
-        self.S = self.rows[:, 9:12]
+        self.S = self.rows[:, ROW_S:ROW_S + 3]
         self.S[...] = 0.0
         self.state = state
         self.material = material
@@ -262,7 +262,8 @@ class Simulation:
         """The compiled kernels' bundles of the current arrays (:mod:`granmech.engine.bundles`;
         make them anew after a run: bodies are reordered and lists replaced)."""
         s, nl = self.state, self.nlist
-        bodies = Bodies(s.x, s.v, s.omega, self.A, self.S, self.inv_m, self.inv_I, nl.small, s.image)
+        bodies = Bodies(s.x, s.v, s.omega, self.A, self.S, self.inv_m, self.inv_I, nl.small, s.image,
+                        self.rows)
         lx, ly = s.box.periods                  # 0 in an open direction
         step = Step(float(self.dt), float(self.gravity), lx, ly, float(self.skin_large),
                     float(self._d_small_at_large_build))
