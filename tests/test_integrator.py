@@ -95,6 +95,13 @@ def test_state_arrays_are_views_of_the_rows():
         assert np.shares_memory(arr, sim.rows)
     assert not np.array_equal(st.v, v0)
     assert np.array_equal(sim.rows[:, 3:6], st.v)
+    st.v = np.zeros((st.n, 3))                            # an array assigned: the next run takes it
+    sim.run(1)
+    assert np.shares_memory(st.v, sim.rows)
+    assert np.abs(st.v).max() < np.abs(v0).max() * 1e-2   # from rest, one step of the contact forces
+    st.omega = np.zeros(3)
+    with pytest.raises(ParameterError, match=r"state.omega must have shape"):
+        sim.run(1)
 
 
 def test_momentum_conserved_to_roundoff(periodic_run):

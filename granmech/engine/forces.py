@@ -293,8 +293,8 @@ def _zero_body(A, i):
 def compute_forces(bodies, lists, lx, ly, p):
     """Forces, torques [N, N m], contact counts and (with the ledger) dissipative
     parts of all small-small pairs into the accumulator ``bodies.A`` (a
-    :data:`~granmech.engine.bundles.Bodies`; S: the inertia shares, see
-    :func:`_gather`), for the box periods lx, ly [m] (0 for an open direction: the
+    :data:`~granmech.engine.bundles.Bodies`; the pairs' inputs are read from
+    ``bodies.rows``, see :func:`_gather`), for the box periods lx, ly [m] (0 for an open direction: the
     separation is then the plain difference, see
     :func:`granmech.engine.neighbors.minimum_image`) and the kernel parameters p.
 

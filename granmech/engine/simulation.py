@@ -51,7 +51,9 @@ class Simulation:
     the inertia shares of the friction update in one row of :attr:`rows`, so
     that the force loop reads a partner's inputs from two cache lines; it
     makes ``state.x``, ``state.v`` and ``state.omega`` views of those rows
-    (arrays taken from the state before are not updated by the run).
+    (arrays taken from the state before are not updated by the run).  An
+    array assigned to one of them later (``state.v = ...``) is taken into
+    the rows at the next :meth:`run` or force evaluation.
 
     Parameters
     ----------
@@ -89,14 +91,11 @@ class Simulation:
         #: the inertia shares Z/m [1/kg], Z/I [1/(kg m^2)] that the next force
         #: evaluation uses in the friction update); columns ROW_X ... in
         #: :mod:`granmech.engine.bundles`; state.x, state.v, state.omega and S are views
-        self.rows = np.empty((state.n, ROW_WIDTH))
-        for name, col in (("x", ROW_X), ("v", ROW_V), ("omega", ROW_W)):
-            view = self.rows[:, col:col + 3]
-            view[...] = getattr(state, name)
-            setattr(state, name, view)
+        self.rows = np.zeros((state.n, ROW_WIDTH))
         self.S = self.rows[:, ROW_S:ROW_S + 3]
-        self.S[...] = 0.0
         self.state = state
+        self._state_views = {}                  # the views last given to state.x, .v, .omega
+        self._attach_state()
         self.material = material
         R = material.radius
         self.dt = float(default_timestep(material) if dt is None else dt)
@@ -165,6 +164,21 @@ class Simulation:
         self.T = A[:, A_T:A_T + 3]
         self.C = A[:, A_C]
         self.D = A[:, A_D:A_D + N_LEDGER] if self.ledger else np.zeros((A.shape[0], 0))
+
+    def _attach_state(self) -> None:
+        """Make state.x, state.v and state.omega views of :attr:`rows` again
+        where an array was assigned to them (the rows take its values)."""
+        views = self._state_views
+        for name, col in (("x", ROW_X), ("v", ROW_V), ("omega", ROW_W)):
+            arr = getattr(self.state, name)
+            if views.get(name) is not arr:
+                if np.shape(arr) != (self.rows.shape[0], 3):
+                    raise ParameterError(f"state.{name} must have shape ({self.rows.shape[0]}, 3) "
+                                         f"(SI units), got {np.shape(arr)}")
+                view = self.rows[:, col:col + 3]
+                view[...] = arr
+                setattr(self.state, name, view)
+                views[name] = view
 
     def held(self) -> np.ndarray:
         """Mask of the bodies held fixed."""
@@ -261,6 +275,7 @@ class Simulation:
     def bundles(self) -> tuple[Bodies, Step, LargeLists]:
         """The compiled kernels' bundles of the current arrays (:mod:`granmech.engine.bundles`;
         make them anew after a run: bodies are reordered and lists replaced)."""
+        self._attach_state()
         s, nl = self.state, self.nlist
         bodies = Bodies(s.x, s.v, s.omega, self.A, self.S, self.inv_m, self.inv_I, nl.small, s.image,
                         self.rows)
@@ -275,6 +290,7 @@ class Simulation:
         """Advance ``nsteps`` steps (rebuilding lists as needed)."""
         if nsteps < 0:
             raise ValueError("nsteps must be >= 0")
+        self._attach_state()
         s, nl = self.state, self.nlist
         left = int(nsteps)
         rebuilt_before = False      # the last stop was a small-list rebuild
