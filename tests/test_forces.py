@@ -187,20 +187,36 @@ def test_pair_law_runs_in_simd_lanes():
 def test_force_loop_indexes_without_wraparound():
     """The force loop indexes with unsigned integers, so numba adds no
     negative-index wraparound (a compare with 0 and a select at each access
-    through an index read from the lists): with signed indices its compiled
-    code holds about a hundred such compares, with the same results, so only
-    this test notices."""
+    through an index read from the lists): with signed indices the loops over
+    the own and the cross-range pairs compile to 40 and 31 such compares, with
+    the same results, so only this test notices.  It compiles the loop over the
+    own pairs and over the cross-range pairs afresh (their IR can then be
+    read), in plain functions: the parallel region around them would take
+    ten times as long to compile."""
     import re
 
     from granmech.engine import forces
 
+    @numba.njit(error_model="numpy")
+    def own(R, pi, pj, n, lx, ly, p, A, buf, bi, bj):
+        forces._pairs_in_blocks(R, pi, pj, 0, n, lx, ly, p, A, buf, bi, bj)
+
+    @numba.njit(error_model="numpy")
+    def cross(R, pi, pj, order, n, lx, ly, p, A, buf, bi):
+        forces._one_side_in_blocks(R, pi, pj, order, 0, n, True, lx, ly, p, A, buf, bi)
+
     st = _packing(5)
     sim = Simulation(st, MAT, dt=1e-10)
     bodies, step, _ = sim.bundles()
-    cf = forces.compute_forces
-    opts = {k: v for k, v in cf.targetoptions.items() if k not in ("cache", "nopython")}
-    fresh = numba.njit(**opts)(cf.py_func)          # not from the cache: its IR can be read
-    fresh(bodies, sim.nlist.kernel_lists(), step.lx, step.ly, sim.params)
-    ir = "\n".join(fresh.inspect_llvm().values())
-    negative_tests = len(re.findall(r"icmp slt i64 %[\w.$\"]+, 0\b", ir))
-    assert negative_tests < 20, f"{negative_tests} negative-index tests in the force loop"
+    lists = sim.nlist.kernel_lists()
+    buf = np.zeros(forces.NROW * forces.BLK)
+    bi = np.empty(forces.BLK, np.uint32)
+    bj = np.empty(forces.BLK, np.uint32)
+    A = bodies.A.copy()
+    own(bodies.rows, lists.own_i, lists.own_j, 1, step.lx, step.ly, sim.params, A, buf, bi, bj)
+    cross(bodies.rows, lists.cross_i, lists.cross_j, lists.cross_by_j, 1, step.lx, step.ly, sim.params,
+          A, buf, bi)
+    for fn in (own, cross):
+        ir = "\n".join(fn.inspect_llvm().values())
+        negative_tests = len(re.findall(r"icmp slt i64 %[\w.$\"]+, 0\b", ir))
+        assert negative_tests < 10, f"{negative_tests} negative-index tests in {fn.__name__}"
