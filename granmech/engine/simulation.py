@@ -53,7 +53,8 @@ class Simulation:
     makes ``state.x``, ``state.v`` and ``state.omega`` views of those rows
     (arrays taken from the state before are not updated by the run).  An
     array assigned to one of them later (``state.v = ...``) is taken into
-    the rows at the next :meth:`run` or force evaluation.
+    the rows when the kernels next get their arrays (:meth:`bundles`: at the
+    start of :meth:`run` and of a force evaluation).
 
     Parameters
     ----------
@@ -290,7 +291,6 @@ class Simulation:
         """Advance ``nsteps`` steps (rebuilding lists as needed)."""
         if nsteps < 0:
             raise ValueError("nsteps must be >= 0")
-        self._attach_state()
         s, nl = self.state, self.nlist
         left = int(nsteps)
         rebuilt_before = False      # the last stop was a small-list rebuild
