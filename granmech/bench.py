@@ -49,10 +49,11 @@ def kernel_times(sim: Simulation, reps: int = 20, groups: int = 5) -> dict:
     The forces, the ledger and the lists are restored afterwards (the lists
     rebuilt from their reference positions, as on a resume), so the run goes on
     as if it had not been timed."""
+    from .engine.forces import compute_forces
     from .engine.kick import kick
 
     s, nl, ws = sim.state, sim.nlist, sim.workspace
-    kept = (sim.A, sim.S, ws.work, ws.acc, ws.dmax, ws.bad)
+    kept = (sim.A, sim.D, sim.S, ws.work, ws.acc, ws.dmax, ws.bad)
     saved = [a.copy() for a in kept]
     x_ref = nl.x_ref.copy()
     half_skin = nl.half_skin.copy()
@@ -69,8 +70,9 @@ def kernel_times(sim: Simulation, reps: int = 20, groups: int = 5) -> dict:
             out.append((time.perf_counter() - t0) / k)
         return float(np.median(out))
 
-    t_force = med(sim.compute_forces, reps)
-    bodies, step, _ = sim.bundles()
+    bodies, step, large = sim.bundles()
+    lists = nl.kernel_lists()
+    t_force = med(lambda: compute_forces(bodies, step, sim.params, lists, large, ws.acc, False), reps)
     still = step._replace(dt=0.0, gz=0.0)
     t_kick = med(lambda: kick(bodies, still, nl.x_ref, nl.lim2, ws, True), reps)
     t_build = med(lambda: nl.build(s.x, s.radius, half_skin), max(1, reps // 10))

@@ -198,12 +198,12 @@ def test_force_loop_indexes_without_wraparound():
     from granmech.engine import forces
 
     @numba.njit(error_model="numpy")
-    def own(R, pi, pj, n, lx, ly, p, A, buf, bi, bj):
-        forces._pairs_in_blocks(R, pi, pj, 0, n, lx, ly, p, A, buf, bi, bj)
+    def own(R, pi, pj, n, lx, ly, p, A, D, buf, bi, bj):
+        forces._pairs_in_blocks(R, pi, pj, 0, n, lx, ly, p, A, D, forces.U0, buf, bi, bj)
 
     @numba.njit(error_model="numpy")
-    def cross(R, pi, pj, order, n, lx, ly, p, A, buf, bi):
-        forces._one_side_in_blocks(R, pi, pj, order, 0, n, True, lx, ly, p, A, buf, bi)
+    def cross(R, pi, pj, order, n, lx, ly, p, A, D, buf, bi):
+        forces._one_side_in_blocks(R, pi, pj, order, 0, n, True, lx, ly, p, A, D, forces.U0, buf, bi)
 
     st = _packing(5)
     sim = Simulation(st, MAT, dt=1e-10)
@@ -212,11 +212,33 @@ def test_force_loop_indexes_without_wraparound():
     buf = np.zeros(forces.NROW * forces.BLK)
     bi = np.empty(forces.BLK, np.uint32)
     bj = np.empty(forces.BLK, np.uint32)
-    A = bodies.A.copy()
-    own(bodies.rows, lists.own_i, lists.own_j, 1, step.lx, step.ly, sim.params, A, buf, bi, bj)
+    A, D = bodies.A.copy(), bodies.D.copy()
+    own(bodies.rows, lists.own_i, lists.own_j, 1, step.lx, step.ly, sim.params, A, D, buf, bi, bj)
     cross(bodies.rows, lists.cross_i, lists.cross_j, lists.cross_by_j, 1, step.lx, step.ly, sim.params,
-          A, buf, bi)
+          A, D, buf, bi)
     for fn in (own, cross):
         ir = "\n".join(fn.inspect_llvm().values())
         negative_tests = len(re.findall(r"icmp slt i64 %[\w.$\"]+, 0\b", ir))
         assert negative_tests < 10, f"{negative_tests} negative-index tests in {fn.__name__}"
+
+
+def test_force_loop_books_the_powers_at_the_full_step_velocities():
+    """The force loop books each channel's power at v_{n+1} = v_{n+1/2} + dt/2 F/m
+    (+ g) per chunk: after a run (whose last step ends at v_{n+1}), the chunks'
+    sums equal -sum D . v over all bodies, the large one included, recomputed
+    here from the dissipative parts the last step kept (an error in the kept
+    rows or in the booking would show)."""
+    from granmech.engine import FORCE_CHUNKS
+    from granmech.engine.kick import NCHUNKS
+    assert NCHUNKS % FORCE_CHUNKS == 0           # every force range holds whole chunks
+    sim = Simulation(_packing(6), MAT)
+    assert len(sim.nlist.large_ids) == 1
+    sim.run(40)
+    v, w, D, T = sim.state.v, sim.state.omega, sim.D, sim.T
+    want = -np.array([np.sum(D[:, 0:3] * v),
+                      np.sum(D[:, 3:6] * v) + np.sum(D[:, 6:9] * w),
+                      np.sum(D[:, 9:12] * w),
+                      np.sum((T - D[:, 6:9] - D[:, 9:12]) * w)])
+    got = sim.workspace.acc.sum(axis=0)
+    assert np.all(np.abs(want) > 0)
+    assert np.allclose(got, want, rtol=1e-10, atol=0)

@@ -9,13 +9,13 @@ from collections import namedtuple
 ROW_X, ROW_V, ROW_W, ROW_S, ROW_WIDTH = 0, 3, 6, 9, 12
 
 #: every per-body array of a step (SI): positions, velocities, angular velocities,
-#: the accumulator A of the force loop (per body: force, torque, contact count and,
-#: with the ledger, the 12 dissipative parts; columns in
-#: :mod:`granmech.engine.forces`, A_F ...), radius and inertia shares (N, 3),
-#: inverse masses and inertias (0 for a held body), the small-body mask, the
-#: periodic images and the bodies' rows, of which x, v, w and S are views (the
-#: force loop reads the rows)
-Bodies = namedtuple("Bodies", ["x", "v", "w", "A", "S", "inv_m", "inv_I", "small", "image", "rows"])
+#: the accumulator A of the force loop (per body: force, torque, contact count;
+#: columns in :mod:`granmech.engine.forces`, A_F ...), radius and inertia shares
+#: (N, 3), inverse masses and inertias (0 for a held body), the small-body mask,
+#: the periodic images, the bodies' rows, of which x, v, w and S are views (the
+#: force loop and the kick pass read the rows), and D, the 12 dissipative parts
+#: per body of the last force evaluation that kept them ((N, 0) without the ledger)
+Bodies = namedtuple("Bodies", ["x", "v", "w", "A", "S", "inv_m", "inv_I", "small", "image", "rows", "D"])
 
 #: the scalars of a step: dt [s], gravity [m/s^2], the box periods lx, ly [m]
 #: (0 for an open direction: :attr:`granmech.state.Box.periods`), the

@@ -6,6 +6,11 @@ on all its columns at once, and the results are added to both bodies.  Each of
 the fixed body ranges writes only its own bodies, so the forces are the same
 for any number of threads (ARCHITECTURE.md, "The force loop").
 
+With the energy ledger, each range also books the power of every dissipation
+channel of its bodies once their forces are complete (:func:`_range_powers`):
+the dissipative parts are summed in a scratch array of the range, which stays
+in the cache, and are written out (``bodies.D``) only when asked (``keep``).
+
 Every index into the bodies' arrays and the block buffer is unsigned (``U``):
 numba then leaves out its negative-index wraparound, a compare and a select
 at every access, which it cannot prove away for indices read from the lists.
@@ -24,18 +29,16 @@ from .prefetch import prefetch_at, prefetch_row
 #: dissipative components per body kept for the energy ledger (see :func:`_add_i`)
 N_LEDGER = 12
 #: columns of the per-body accumulator A that the force loop adds into: force
-#: [A_F, A_F+3), torque [A_T, A_T+3), contact count A_C, and with the ledger the
-#: dissipative parts [A_D, A_D+N_LEDGER).  One row per body, so that adding a
-#: pair's results to a body touches three cache lines instead of six
-A_F, A_T, A_C, A_D = 0, 3, 6, 7
-#: row widths of A without and with the ledger (64 and 160 bytes)
-N_ACC, N_ACC_LEDGER = 8, 20
+#: [A_F, A_F+3), torque [A_T, A_T+3) and contact count A_C; one row of 64 bytes
+#: (one cache line) per body
+A_F, A_T, A_C = 0, 3, 6
+N_ACC = 8
 
 
 @njit(cache=True, inline="always")
-def has_ledger(A):
-    """Whether the accumulator A holds the dissipative parts (the energy ledger is on)."""
-    return A.shape[1] == N_ACC_LEDGER
+def has_ledger(D):
+    """Whether D (a body's or a range's dissipative parts) has the ledger's columns."""
+    return D.shape[1] == N_LEDGER
 
 
 @njit(cache=True, inline="always")
@@ -152,53 +155,56 @@ def _pair_block(buf, p):
 
 
 @njit(cache=True, inline="always")
-def _add_i(A, i, r, k):
-    """Add body i's share of the results of column k, r[_at(m, k)], m < NRES (the
-    rows R_F, R_TI, ... of the block buffer) to its row of the accumulator A: force,
-    torque, one contact, and with the ledger the dissipative parts
-    A[i, A_D:A_D+12]: normal damping force [0:3], sliding force [3:6], sliding
-    torque [6:9], rolling torque [9:12].
+def _add_i(A, D, i, d, r, o, s):
+    """Add body i's share of a pair's results r[o + m s], m < NRES (the rows R_F,
+    R_TI, ... of the block buffer: o the column, s = BLK) to its row of the
+    accumulator A: force, torque, one contact; and with the ledger to row d of
+    D the dissipative parts: normal damping force [0:3], sliding force [3:6],
+    sliding torque [6:9], rolling torque [9:12].
     The twisting torque is not stored: the normal force is central, so the
     torque is the sum of the sliding, rolling and twisting torques, and the
-    twisting torque of a body is T - D[6:9] - D[9:12] (:func:`_body_powers`).
-    Without the ledger A has N_ACC columns and the dissipative parts are skipped."""
+    twisting torque of a body is T - D[6:9] - D[9:12] (:func:`body_powers`).
+    Without the ledger D has no columns and the dissipative parts are skipped."""
     A[i, A_C] += 1.0
     for m in range(3):
-        A[i, A_F + m] += r[_at(R_F + m, k)]
-        A[i, A_T + m] += r[_at(R_TI + m, k)]
-    if not has_ledger(A):
+        A[i, A_F + m] += r[o + U(R_F + m) * s]
+        A[i, A_T + m] += r[o + U(R_TI + m) * s]
+    if not has_ledger(D):
         return
     for m in range(3):
-        A[i, A_D + m] += r[_at(R_DAMP + m, k)]
-        A[i, A_D + 3 + m] += r[_at(R_SLIDE + m, k)]
-        A[i, A_D + 6 + m] += r[_at(R_SLIDE_TI + m, k)]
-        A[i, A_D + 9 + m] += r[_at(R_ROLL + m, k)]
+        D[d, m] += r[o + U(R_DAMP + m) * s]
+        D[d, 3 + m] += r[o + U(R_SLIDE + m) * s]
+        D[d, 6 + m] += r[o + U(R_SLIDE_TI + m) * s]
+        D[d, 9 + m] += r[o + U(R_ROLL + m) * s]
 
 
 @njit(cache=True, inline="always")
-def _add_j(A, j, r, k):
+def _add_j(A, D, j, d, r, o, s):
     """Add the partner j's share of a pair's results (see :func:`_add_i`)."""
     A[j, A_C] += 1.0
     for m in range(3):
-        A[j, A_F + m] -= r[_at(R_F + m, k)]
-        A[j, A_T + m] += r[_at(R_TJ + m, k)]
-    if not has_ledger(A):
+        A[j, A_F + m] -= r[o + U(R_F + m) * s]
+        A[j, A_T + m] += r[o + U(R_TJ + m) * s]
+    if not has_ledger(D):
         return
     for m in range(3):
-        A[j, A_D + m] -= r[_at(R_DAMP + m, k)]
-        A[j, A_D + 3 + m] -= r[_at(R_SLIDE + m, k)]
-        A[j, A_D + 6 + m] += r[_at(R_SLIDE_TJ + m, k)]
-        A[j, A_D + 9 + m] -= r[_at(R_ROLL + m, k)]
+        D[d, m] -= r[o + U(R_DAMP + m) * s]
+        D[d, 3 + m] -= r[o + U(R_SLIDE + m) * s]
+        D[d, 6 + m] += r[o + U(R_SLIDE_TJ + m) * s]
+        D[d, 9 + m] -= r[o + U(R_ROLL + m) * s]
 
 
 @njit(cache=True, inline="always")
-def _flush(buf, bi, bj, nb, p, A):
-    """Evaluate the block and add its first nb pairs (bi[k], bj[k]) to both bodies."""
+def _flush(buf, bi, bj, nb, p, A, D, lo):
+    """Evaluate the block and add its first nb pairs (bi[k], bj[k]) to both
+    bodies (D: the dissipative parts of the bodies from lo on)."""
     _pair_block(buf, p)
     res = buf[NIN * BLK:]
     for k in range(nb):
-        _add_i(A, bi[k], res, k)
-        _add_j(A, bj[k], res, k)
+        i = U(bi[k])
+        j = U(bj[k])
+        _add_i(A, D, i, i - lo, res, k, UBLK)
+        _add_j(A, D, j, j - lo, res, k, UBLK)
 
 
 #: pairs ahead whose partner rows the force loop asks the cache for (:func:`_prefetch_body`)
@@ -216,7 +222,7 @@ def _prefetch_body(R, A, j):
 
 
 @njit(cache=True, inline="always")
-def _push(buf, bi, bj, nb, R, i, j, lx, ly, p, A):
+def _push(buf, bi, bj, nb, R, i, j, lx, ly, p, A, D, lo):
     """Gather pair (i, j) into column nb of the block; the new fill: nb + 1 if
     the bodies overlap, else nb (the column is overwritten next, no branch).
     A full block is evaluated and added (fill 0)."""
@@ -225,13 +231,13 @@ def _push(buf, bi, bj, nb, R, i, j, lx, ly, p, A):
     bj[nb] = j
     nb += t
     if nb == UBLK:
-        _flush(buf, bi, bj, nb, p, A)
+        _flush(buf, bi, bj, nb, p, A, D, lo)
         return U0
     return nb
 
 
 @njit(cache=True, inline="always")
-def _pairs_in_blocks(R, pi, pj, k0, k1, lx, ly, p, A, buf, bi, bj):
+def _pairs_in_blocks(R, pi, pj, k0, k1, lx, ly, p, A, D, lo, buf, bi, bj):
     """Add the pairs (pi[k], pj[k]), k0 <= k < k1, that overlap to both bodies.
 
     Every pair is gathered into the next free column of the block buffer,
@@ -243,13 +249,13 @@ def _pairs_in_blocks(R, pi, pj, k0, k1, lx, ly, p, A, buf, bi, bj):
     for k in range(U(k0), end):
         if k + UAHEAD < end:
             _prefetch_body(R, A, pj[k + UAHEAD])
-        nb = _push(buf, bi, bj, nb, R, U(pi[k]), U(pj[k]), lx, ly, p, A)
+        nb = _push(buf, bi, bj, nb, R, U(pi[k]), U(pj[k]), lx, ly, p, A, D, lo)
     if nb > U0:
-        _flush(buf, bi, bj, nb, p, A)
+        _flush(buf, bi, bj, nb, p, A, D, lo)
 
 
 @njit(cache=True, inline="always")
-def _one_side_in_blocks(R, pi, pj, order, q0, q1, j_side, lx, ly, p, A, buf, bi):
+def _one_side_in_blocks(R, pi, pj, order, q0, q1, j_side, lx, ly, p, A, D, lo, buf, bi):
     """Add one body's share of the cross-range pairs that overlap: pairs
     k = q (i's share) or k = order[q] (j's share, ``j_side``), q0 <= q < q1,
     each evaluated as (pi[k], pj[k]) -- the same inputs from either side, so
@@ -271,80 +277,250 @@ def _one_side_in_blocks(R, pi, pj, order, q0, q1, j_side, lx, ly, p, A, buf, bi)
             _pair_block(buf, p)
             res = buf[NIN * BLK:]
             for kk in range(nb):
+                b = U(bi[kk])
                 if j_side:
-                    _add_j(A, bi[kk], res, kk)
+                    _add_j(A, D, b, b - lo, res, kk, UBLK)
                 else:
-                    _add_i(A, bi[kk], res, kk)
+                    _add_i(A, D, b, b - lo, res, kk, UBLK)
             nb = U0
 
 
 @njit(cache=True, inline="always")
 def _zero_body(A, i):
     """Body i's row of the accumulator A set to zero."""
-    if has_ledger(A):
-        for m in range(N_ACC_LEDGER):   # a literal count: the stores are unrolled
-            A[i, m] = 0.0
-    else:
-        for m in range(N_ACC):
-            A[i, m] = 0.0
+    for m in range(N_ACC):   # a literal count: the stores are unrolled
+        A[i, m] = 0.0
+
+
+@njit(cache=True, inline="always")
+def body_powers(A, D, i, d, v0, v1, v2, w0, w1, w2):
+    """Power [W] of body i's dissipative forces per channel at velocity v, spin w:
+    (normal, sliding, rolling, twisting), each -D . (v or w) with D its
+    dissipative parts (row d of D, :func:`_add_i`); the twisting torque is
+    T - (sliding + rolling torque), T its torque A[i, A_T:A_T+3]."""
+    pn = -(D[d, 0] * v0 + D[d, 1] * v1 + D[d, 2] * v2)
+    ps = -(D[d, 3] * v0 + D[d, 4] * v1 + D[d, 5] * v2
+           + D[d, 6] * w0 + D[d, 7] * w1 + D[d, 8] * w2)
+    pr = -(D[d, 9] * w0 + D[d, 10] * w1 + D[d, 11] * w2)
+    pt = -((A[i, A_T] - D[d, 6] - D[d, 9]) * w0 + (A[i, A_T + 1] - D[d, 7] - D[d, 10]) * w1
+           + (A[i, A_T + 2] - D[d, 8] - D[d, 11]) * w2)
+    return pn, ps, pr, pt
+
+
+@njit(cache=True, inline="always")
+def _kicked_powers(R, A, D, inv_m, inv_I, h, gz, i, d):
+    """The powers of :func:`body_powers` at body i's velocities after the
+    half kick v + h F/m (+ h g for a free body), w + h T/I: those of the
+    full step, v_{n+1} (the arithmetic of :func:`granmech.engine.kick.kick`,
+    term for term)."""
+    im = inv_m[i]
+    ii = inv_I[i]
+    g = h * gz if im > 0.0 else 0.0
+    v0 = R[i, ROW_V] + h * A[i, A_F] * im
+    v1 = R[i, ROW_V + 1] + h * A[i, A_F + 1] * im
+    v2 = R[i, ROW_V + 2] + h * A[i, A_F + 2] * im + g
+    w0 = R[i, ROW_W] + h * A[i, A_T] * ii
+    w1 = R[i, ROW_W + 1] + h * A[i, A_T + 1] * ii
+    w2 = R[i, ROW_W + 2] + h * A[i, A_T + 2] * ii
+    return body_powers(A, D, i, d, v0, v1, v2, w0, w1, w2)
+
+
+@njit(cache=True, inline="always")
+def _range_powers(R, A, D, inv_m, inv_I, small, h, gz, lo, c, nranges, acc):
+    """Book the powers [W] of the small bodies of range c (bodies lo ..., their
+    dissipative parts in D from row 0) into the rows of acc (the kick pass's
+    chunks: acc.shape[0] is a multiple of nranges, so that range c holds
+    whole chunks), one sum per chunk and channel in body order.  Without the
+    ledger the rows are set to zero."""
+    n = R.shape[0]
+    nacc = acc.shape[0]
+    per = nacc // nranges
+    for cc in range(c * per, (c + 1) * per):
+        pn = 0.0
+        ps = 0.0
+        pr = 0.0
+        pt = 0.0
+        if has_ledger(D):
+            for i in range(U(cc * n // nacc), U((cc + 1) * n // nacc)):
+                if small[i]:
+                    a, b, e, q = _kicked_powers(R, A, D, inv_m, inv_I, h, gz, i, i - U(lo))
+                    pn += a
+                    ps += b
+                    pr += e
+                    pt += q
+        acc[cc, 0] = pn
+        acc[cc, 1] = ps
+        acc[cc, 2] = pr
+        acc[cc, 3] = pt
+
+
+@njit(cache=True, inline="always")
+def _store_block(buf, bq, nb, p, LR):
+    """Evaluate the block and store the results of its first nb pairs in the
+    columns bq[k] of LR (NRES rows of nq values, flat)."""
+    _pair_block(buf, p)
+    nq = U(LR.shape[0] // NRES)
+    for k in range(nb):
+        for m in range(NRES):
+            LR[U(m) * nq + bq[k]] = buf[_at(NIN + m, U(k))]
+
+
+@njit(cache=True, inline="always")
+def _large_results(R, large, lx, ly, p, LR, hit, buf, bq):
+    """Every listed pair (large body b, partner large.index[q]), evaluated once:
+    hit[q] = 1 where the two overlap, and then the results in column q of LR."""
+    ids, start, index = large.ids, large.start, large.index
+    nb = U0
+    for b in range(ids.shape[0]):
+        i = U(ids[b])
+        for q in range(start[b], start[b + 1]):
+            t = _gather(buf, nb, R, i, U(index[q]), lx, ly)
+            hit[q] = t
+            bq[nb] = q
+            nb += t
+            if nb == UBLK:
+                _store_block(buf, bq, nb, p, LR)
+                nb = U0
+    if nb > U0:
+        _store_block(buf, bq, nb, p, LR)
+
+
+@njit(cache=True, inline="always")
+def _large_partners_in_range(A, D, large, small, LR, hit, lo, hi):
+    """Add the small partners' shares of the large pairs to the bodies lo <= j < hi
+    (in list order, after their small-small pairs: the order of the sums is
+    that of a serial loop over the large bodies' lists)."""
+    index = large.index
+    nq = U(index.shape[0])
+    for q in range(U0, nq):
+        j = U(index[q])
+        if hit[q] and j >= U(lo) and j < U(hi) and small[j]:
+            _add_j(A, D, j, j - U(lo), LR, q, nq)
+
+
+@njit(cache=True, inline="always")
+def _slot(ids, i):
+    """Index of body i in the large bodies' ids."""
+    for b in range(ids.shape[0]):
+        if ids[b] == i:
+            return b
+    return -1
+
+
+@njit(cache=True, error_model="numpy")
+def _large_bodies(bodies, step, large, LR, hit, acc, keep):
+    """The large bodies' shares of their pairs (and both shares of a pair of two
+    large bodies), in list order; their powers booked into their chunks of acc
+    after the small bodies' (bodies are in index order there: large bodies come
+    last), and with ``keep`` their dissipative parts into bodies.D."""
+    R, A, D, inv_m, inv_I, small = bodies.rows, bodies.A, bodies.D, bodies.inv_m, bodies.inv_I, bodies.small
+    ids, start, index = large.ids, large.start, large.index
+    nl = ids.shape[0]
+    nq = U(index.shape[0])
+    DL = np.zeros((nl, D.shape[1]))
+    for b in range(nl):
+        i = U(ids[b])
+        for q in range(U(start[b]), U(start[b + 1])):
+            if not hit[q]:
+                continue
+            _add_i(A, DL, i, U(b), LR, q, nq)
+            j = U(index[q])
+            if not small[j]:
+                _add_j(A, DL, j, U(_slot(ids, j)), LR, q, nq)
+    n = R.shape[0]
+    nacc = acc.shape[0]
+    h = 0.5 * step.dt
+    for b in range(nl):
+        i = ids[b]
+        if has_ledger(D):
+            cc = i * nacc // n
+            while cc * n // nacc > i:
+                cc -= 1
+            while (cc + 1) * n // nacc <= i:
+                cc += 1
+            a, e, r, t = _kicked_powers(R, A, DL, inv_m, inv_I, h, step.gz, U(i), U(b))
+            acc[cc, 0] += a
+            acc[cc, 1] += e
+            acc[cc, 2] += r
+            acc[cc, 3] += t
+            if keep:
+                for m in range(N_LEDGER):
+                    D[i, m] = DL[b, m]
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def compute_forces(bodies, lists, lx, ly, p):
-    """Forces, torques [N, N m], contact counts and (with the ledger) dissipative
-    parts of all small-small pairs into the accumulator ``bodies.A`` (a
-    :data:`~granmech.engine.bundles.Bodies`; the pairs' inputs are read from
-    ``bodies.rows``, see :func:`_gather`), for the box periods lx, ly [m] (0 for an open direction: the
-    separation is then the plain difference, see
-    :func:`granmech.engine.neighbors.minimum_image`) and the kernel parameters p.
-
-    ``lists`` is :meth:`granmech.engine.neighbors.NeighborList.kernel_lists`.  The
-    listed pairs that overlap are evaluated BLK at a time in SIMD lanes.
-
-    One parallel region over the body ranges: each range zeroes its bodies'
-    rows of A (here rather than in the kick pass after their last use: the
-    kick then only reads them, and their lines are written back once per
-    step instead of twice),
-    adds the pairs inside it to both bodies, then i's share of the
-    cross-range pairs listed in its rows, then j's share of the cross-range
-    pairs whose j it holds (in list order).  A cross-range pair is thus
-    evaluated twice, once by each range, from the same inputs; no range
-    writes to another's bodies, and every body's sum is taken in a fixed
-    order: the result is bit-identical whatever the number of threads.
-    """
-    R, A = bodies.rows, bodies.A
+def _small_bodies(bodies, step, p, lists, large, LR, hit, acc, keep):
+    """The parallel region of :func:`compute_forces`: the small bodies' forces,
+    powers and (with ``keep``) dissipative parts, range by range."""
+    R, A, D = bodies.rows, bodies.A, bodies.D
+    inv_m, inv_I, small = bodies.inv_m, bodies.inv_I, bodies.small
+    lx, ly, h, gz = step.lx, step.ly, 0.5 * step.dt, step.gz
     own_i, own_j, own_start, cross_i, cross_j, cross_i_start, cross_by_j, cross_j_start = lists
     n = R.shape[0]
+    nled = D.shape[1]
     nchunks = own_start.shape[0] - 1
     for c in prange(nchunks):
         lo = c * n // nchunks
         hi = (c + 1) * n // nchunks
         for i in range(U(lo), U(hi)):
             _zero_body(A, i)
+        Dr = np.zeros((hi - lo, nled))
+        ulo = U(lo)
         buf = np.zeros(NROW * BLK)
         bi = np.empty(BLK, np.uint32)
         bj = np.empty(BLK, np.uint32)
         _pairs_in_blocks(R, own_i, own_j, own_start[c], own_start[c + 1],
-                         lx, ly, p, A, buf, bi, bj)
+                         lx, ly, p, A, Dr, ulo, buf, bi, bj)
         _one_side_in_blocks(R, cross_i, cross_j, cross_by_j, cross_i_start[c],
-                            cross_i_start[c + 1], False, lx, ly, p, A, buf, bi)
+                            cross_i_start[c + 1], False, lx, ly, p, A, Dr, ulo, buf, bi)
         _one_side_in_blocks(R, cross_i, cross_j, cross_by_j, cross_j_start[c],
-                            cross_j_start[c + 1], True, lx, ly, p, A, buf, bi)
+                            cross_j_start[c + 1], True, lx, ly, p, A, Dr, ulo, buf, bi)
+        _large_partners_in_range(A, Dr, large, small, LR, hit, lo, hi)
+        _range_powers(R, A, Dr, inv_m, inv_I, small, h, gz, lo, c, nchunks, acc)
+        if keep and nled > 0:
+            for i in range(lo, hi):
+                if small[i]:
+                    for m in range(N_LEDGER):
+                        D[i, m] = Dr[i - lo, m]
 
 
 @njit(cache=True, error_model="numpy")
-def add_large_forces(bodies, large, lx, ly, p):
-    """Add the pairs of the large bodies (``large``: a
-    :data:`~granmech.engine.bundles.LargeLists`; serial, fixed order)."""
-    R, A = bodies.rows, bodies.A
-    large_ids, large_start, large_index = large.ids, large.start, large.index
-    buf = np.zeros(NROW * BLK)
-    bi = np.empty(BLK, np.uint32)
-    bj = np.empty(BLK, np.uint32)
-    nb = U0
-    for b in range(large_ids.shape[0]):
-        i = U(large_ids[b])
-        for q in range(large_start[b], large_start[b + 1]):
-            nb = _push(buf, bi, bj, nb, R, i, U(large_index[q]), lx, ly, p, A)
-    if nb > U0:
-        _flush(buf, bi, bj, nb, p, A)
+def compute_forces(bodies, step, p, lists, large, acc, keep):
+    """Forces, torques [N, N m] and contact counts of all pairs into the
+    accumulator ``bodies.A`` (a :data:`~granmech.engine.bundles.Bodies`; the
+    pairs' inputs are read from ``bodies.rows``, see :func:`_gather`), for the
+    step's box periods (0 for an open direction: the separation is then the
+    plain difference, see :func:`granmech.engine.neighbors.minimum_image`)
+    and the kernel parameters p.  With the ledger (``bodies.D`` has N_LEDGER
+    columns), the power [W] of each dissipation channel at the velocities
+    after the half kick with these forces (:func:`_kicked_powers`) into
+    ``acc`` (a row per chunk of the kick pass); with ``keep`` also each body's
+    dissipative parts into bodies.D (they are otherwise summed in the cache
+    and not kept).
+
+    ``lists`` is :meth:`granmech.engine.neighbors.NeighborList.kernel_lists`,
+    ``large`` the large bodies' :data:`~granmech.engine.bundles.LargeLists`.
+    The listed pairs that overlap are evaluated BLK at a time in SIMD lanes.
+
+    The large bodies' pairs are evaluated first (serial, in list order).
+    Then one parallel region over the body ranges: each range zeroes its
+    bodies' rows of A (here rather than in the kick pass after their last
+    use: the kick then only reads them, and their lines are written back
+    once per step instead of twice), adds the pairs inside it to both
+    bodies, then i's share of the cross-range pairs listed in its rows, then
+    j's share of the cross-range pairs whose j it holds (in list order), then
+    its bodies' shares of the large pairs, and books its bodies' powers.  A
+    cross-range pair is thus evaluated twice, once by each range, from the
+    same inputs; no range writes to another's bodies, and every body's sum
+    is taken in a fixed order: the result is bit-identical whatever the
+    number of threads.  Last, the large bodies' own shares (serial).
+    """
+    nq = large.index.shape[0]
+    LR = np.empty(NRES * nq)
+    hit = np.zeros(nq, np.uint64)
+    if nq > 0:
+        buf = np.zeros(NROW * BLK)
+        bq = np.empty(BLK, np.uint32)
+        _large_results(bodies.rows, large, step.lx, step.ly, p, LR, hit, buf, bq)
+    _small_bodies(bodies, step, p, lists, large, LR, hit, acc, keep)
+    _large_bodies(bodies, step, large, LR, hit, acc, keep)

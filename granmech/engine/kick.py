@@ -22,7 +22,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .forces import A_C, A_D, A_F, A_T, add_large_forces, compute_forces, has_ledger
+from .bundles import ROW_S, ROW_V, ROW_W
+from .forces import A_C, A_F, A_T, body_powers, compute_forces
 from .neighbors import minimum_image
 
 #: number of work chunks of the parallel kick/drift loops
@@ -126,63 +127,38 @@ def _kick_drift(x, v, w, A, inv_m, inv_I, dt, gz, lx, ly, image, x_ref, lim2, sm
 
 
 @njit(cache=True, inline="always")
-def _inertia_shares(S, A, inv_m, inv_I, i):
+def _inertia_shares(R, A, inv_m, inv_I, i):
     """Body i's inertia shares Z/m [1/kg], Z/I [1/(kg m^2)] from its contact
-    count Z = A[i, A_C] (at least 1), for the friction update of the next
-    force evaluation (:func:`granmech.contact.friction_factor`)."""
+    count Z = A[i, A_C] (at least 1) into its row of R (the columns ROW_S + 1,
+    ROW_S + 2), for the friction update of the next force evaluation
+    (:func:`granmech.contact.friction_factor`)."""
     c = A[i, A_C]
     z = c if c > 1.0 else 1.0
-    S[i, 1] = z * inv_m[i]
-    S[i, 2] = z * inv_I[i]
-
-
-@njit(cache=True, inline="always")
-def _body_powers(A, i, v0, v1, v2, w0, w1, w2):
-    """Power [W] of body i's dissipative forces per channel at velocity v, spin w:
-    (normal, sliding, rolling, twisting), each -D . (v or w) with D its dissipative
-    parts A[i, A_D:]; the twisting torque is T - (sliding + rolling torque) (see
-    :func:`granmech.engine.forces._add_i`)."""
-    d = A_D
-    pn = -(A[i, d] * v0 + A[i, d + 1] * v1 + A[i, d + 2] * v2)
-    ps = -(A[i, d + 3] * v0 + A[i, d + 4] * v1 + A[i, d + 5] * v2
-           + A[i, d + 6] * w0 + A[i, d + 7] * w1 + A[i, d + 8] * w2)
-    pr = -(A[i, d + 9] * w0 + A[i, d + 10] * w1 + A[i, d + 11] * w2)
-    pt = -((A[i, A_T] - A[i, d + 6] - A[i, d + 9]) * w0 + (A[i, A_T + 1] - A[i, d + 7] - A[i, d + 10]) * w1
-           + (A[i, A_T + 2] - A[i, d + 8] - A[i, d + 11]) * w2)
-    return pn, ps, pr, pt
+    R[i, ROW_S + 1] = z * inv_m[i]
+    R[i, ROW_S + 2] = z * inv_I[i]
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def kick(bodies, step, x_ref, lim2, ws, then_drift):
-    """Second half kick; the power of every dissipation channel at the new
-    velocities; the inertia shares S of the next force evaluation from the
-    contact counts C (:func:`_inertia_shares`); with ``then_drift`` also the
-    next step's first half kick and drift (one pass over the bodies instead
-    of two: same arithmetic).
-
-    With velocity Verlet the kinetic energy changes over the kicks that use
-    the forces of step n+1 (from v_{n+1/2} to v_{n+3/2}) by exactly
-    dt F_{n+1} . v_{n+1}: evaluating the dissipative forces with the full-step
-    velocities v_{n+1} makes the ledger consistent with the integrator (the
-    half-step velocities would leave an error of order eta dt / m).
-    Per chunk, into the workspace ``ws``: a non-finite flag in ``bad``, the four
-    powers in ``acc`` [W] and (with ``then_drift``) the displacement maxima in
-    ``dmax`` (see :func:`_kick_drift`)."""
-    x, v, w, A, S, inv_m, inv_I, small, image, _rows = bodies
+    """Second half kick; the inertia shares S of the next force evaluation from
+    the contact counts C (:func:`_inertia_shares`); with ``then_drift`` also
+    the next step's first half kick and drift (one pass over the bodies
+    instead of two: same arithmetic).  The power of every dissipation
+    channel at the new velocities is booked by the force loop
+    (:func:`granmech.engine.forces.compute_forces`).
+    Per chunk, into the workspace ``ws``: a non-finite flag in ``bad`` and
+    (with ``then_drift``) the displacement maxima in ``dmax`` (see
+    :func:`_kick_drift`)."""
+    A, inv_m, inv_I, small, image, R = bodies.A, bodies.inv_m, bodies.inv_I, bodies.small, bodies.image, bodies.rows
     dt, gz, lx, ly = step.dt, step.gz, step.lx, step.ly
-    acc, dmax, bad = ws.acc, ws.dmax, ws.bad
-    n = v.shape[0]
+    dmax, bad = ws.dmax, ws.bad
+    n = R.shape[0]
     nchunks = bad.shape[0]
     h = 0.5 * dt
-    ledger = has_ledger(A)
     for c in prange(nchunks):
         lo = c * n // nchunks
         hi = (c + 1) * n // nchunks
         fin = 0.0
-        pn = 0.0
-        ps = 0.0
-        pr = 0.0
-        pt = 0.0
         dm = 0.0
         em = -np.inf
         for i in range(lo, hi):
@@ -191,7 +167,7 @@ def kick(bodies, step, x_ref, lim2, ws, then_drift):
             # The arithmetic is that of _half_kick, term for term.
             im = inv_m[i]
             ii = inv_I[i]
-            _inertia_shares(S, A, inv_m, inv_I, i)
+            _inertia_shares(R, A, inv_m, inv_I, i)
             g = h * gz if im > 0.0 else 0.0
             dv0 = h * A[i, A_F] * im
             dv1 = h * A[i, A_F + 1] * im
@@ -199,18 +175,12 @@ def kick(bodies, step, x_ref, lim2, ws, then_drift):
             dw0 = h * A[i, A_T] * ii
             dw1 = h * A[i, A_T + 1] * ii
             dw2 = h * A[i, A_T + 2] * ii
-            v0 = v[i, 0] + dv0
-            v1 = v[i, 1] + dv1
-            v2 = v[i, 2] + dv2 + g
-            w0 = w[i, 0] + dw0
-            w1 = w[i, 1] + dw1
-            w2 = w[i, 2] + dw2
-            if ledger:
-                a, b, e, q = _body_powers(A, i, v0, v1, v2, w0, w1, w2)
-                pn += a
-                ps += b
-                pr += e
-                pt += q
+            v0 = R[i, ROW_V] + dv0
+            v1 = R[i, ROW_V + 1] + dv1
+            v2 = R[i, ROW_V + 2] + dv2 + g
+            w0 = R[i, ROW_W] + dw0
+            w1 = R[i, ROW_W + 1] + dw1
+            w2 = R[i, ROW_W + 2] + dw2
             # non-finite values propagate through the sum (checked per chunk)
             fin += v0 + v1 + v2 + w0 + w1 + w2
             if then_drift:          # the next step's first half kick: the same forces
@@ -220,35 +190,31 @@ def kick(bodies, step, x_ref, lim2, ws, then_drift):
                 w0 = w0 + dw0
                 w1 = w1 + dw1
                 w2 = w2 + dw2
-            v[i, 0] = v0
-            v[i, 1] = v1
-            v[i, 2] = v2
-            w[i, 0] = w0
-            w[i, 1] = w1
-            w[i, 2] = w2
+            R[i, ROW_V] = v0
+            R[i, ROW_V + 1] = v1
+            R[i, ROW_V + 2] = v2
+            R[i, ROW_W] = w0
+            R[i, ROW_W + 1] = w1
+            R[i, ROW_W + 2] = w2
             if then_drift:
-                d2 = _drift_at(x, dt, v0, v1, v2, lx, ly, image, x_ref, small, i)
+                d2 = _drift_at(R, dt, v0, v1, v2, lx, ly, image, x_ref, small, i)
                 e = d2 - lim2[i]
                 if d2 > dm:
                     dm = d2
                 if e > em:
                     em = e
         bad[c] = 0 if math.isfinite(fin) else 1
-        acc[c, 0] = pn
-        acc[c, 1] = ps
-        acc[c, 2] = pr
-        acc[c, 3] = pt
         dmax[c, 0] = dm
         dmax[c, 1] = em
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def half_interval_powers(v, w, A, inv_m, inv_I, dt, gz, acc):
+def half_interval_powers(v, w, A, D, inv_m, inv_I, dt, gz, acc):
     """Mean dissipated power [W] per channel over the half step (n, n+1/2) ahead.
 
     The kick from v_n to v_{n+1/2} is linear in time, so the mean velocity over
-    it is v_n + dt/4 (F/m + g); F, T and the dissipative parts from the
-    accumulator A; per chunk into acc."""
+    it is v_n + dt/4 (F/m + g); F, T from the accumulator A, the dissipative
+    parts from D; per chunk into acc."""
     n = v.shape[0]
     nchunks = acc.shape[0]
     q = 0.25 * dt
@@ -261,8 +227,8 @@ def half_interval_powers(v, w, A, inv_m, inv_I, dt, gz, acc):
         pt = 0.0
         for i in range(lo, hi):
             g3 = q * gz if inv_m[i] > 0.0 else 0.0
-            a, b, e, g = _body_powers(
-                A, i, v[i, 0] + q * A[i, A_F] * inv_m[i], v[i, 1] + q * A[i, A_F + 1] * inv_m[i],
+            a, b, e, g = body_powers(
+                A, D, i, i, v[i, 0] + q * A[i, A_F] * inv_m[i], v[i, 1] + q * A[i, A_F + 1] * inv_m[i],
                 v[i, 2] + q * A[i, A_F + 2] * inv_m[i] + g3, w[i, 0] + q * A[i, A_T] * inv_I[i],
                 w[i, 1] + q * A[i, A_T + 1] * inv_I[i], w[i, 2] + q * A[i, A_T + 2] * inv_I[i])
             pn += a
@@ -296,8 +262,7 @@ def force_kick(bodies, step, p, lists, x_ref, lim2, large, ws, then_drift):
     arguments as for :func:`advance`).
 
     Returns True when a velocity became non-finite."""
-    compute_forces(bodies, lists, step.lx, step.ly, p)
-    add_large_forces(bodies, large, step.lx, step.ly, p)
+    compute_forces(bodies, step, p, lists, large, ws.acc, not then_drift)
     kick(bodies, step, x_ref, lim2, ws, then_drift)
     work, acc, bad, dt = ws.work, ws.acc, ws.bad, step.dt
     for k in range(work.shape[0]):
@@ -351,7 +316,8 @@ def advance(nsteps, bodies, step, p, lists, x_ref, lim2, large, ws):
     The second half kick of a step and the first of the next use the same
     forces; they are made in one pass with the drift (:func:`kick`).
     """
-    x, v, w, A, S, inv_m, inv_I, small, image, _rows = bodies
+    x, v, w, A = bodies.x, bodies.v, bodies.w, bodies.A
+    inv_m, inv_I, small, image = bodies.inv_m, bodies.inv_I, bodies.small, bodies.image
     dt, gz, lx, ly, skin_large, d_small_at_large_build = step
     dmax = ws.dmax
     if nsteps <= 0:

@@ -17,7 +17,7 @@ from ..material import Material, ParameterError
 from ..state import ARRAY_FIELDS, State
 from ..timestep import V_MAX_DEFAULT, check_timestep, default_timestep
 from .energy import contact_counts, potential_energy
-from .forces import A_C, A_D, A_F, A_T, N_ACC, N_ACC_LEDGER, N_LEDGER, add_large_forces, compute_forces
+from .forces import A_C, A_F, A_T, N_ACC, N_LEDGER, compute_forces
 from .bundles import ROW_S, ROW_V, ROW_W, ROW_WIDTH, ROW_X, Bodies, LargeLists, Step, Workspace
 from .kick import DONE, NCHUNKS, NONFINITE, REBUILD, REBUILD_LARGE, advance, force_kick, half_interval_powers
 from .neighbors import NeighborList
@@ -136,10 +136,12 @@ class Simulation:
         self.work = np.zeros(N_CHANNELS)
         self.ledger = bool(ledger)
         #: what the force loop adds into, one row per body (columns: A_F ... in
-        #: :mod:`granmech.engine.forces`); F, T, C and D are views of it: forces [N],
-        #: torques [N m], contact counts at the last force evaluation and, with the
-        #: ledger, the 12 dissipative parts ((N, 0) without)
-        self.A = np.zeros((state.n, N_ACC_LEDGER if self.ledger else N_ACC))
+        #: :mod:`granmech.engine.forces`); F, T and C are views of it: forces [N],
+        #: torques [N m] and contact counts at the last force evaluation
+        self.A = np.zeros((state.n, N_ACC))
+        #: with the ledger, the 12 dissipative parts of every body at the last
+        #: force evaluation of a run ((N, 0) without)
+        self.D = np.zeros((state.n, N_LEDGER if self.ledger else 0))
         self._views()
         #: wall time [s] spent by :meth:`run` in the compiled stepping loop and in
         #: the list builds (the rest of a run is Python between compiled calls)
@@ -159,12 +161,11 @@ class Simulation:
             self.work[:] = self._ahead()
 
     def _views(self) -> None:
-        """F, T, C and D as views of the accumulator A (the arrays the run files store)."""
+        """F, T and C as views of the accumulator A (with D, the arrays the run files store)."""
         A = self.A
         self.F = A[:, A_F:A_F + 3]
         self.T = A[:, A_T:A_T + 3]
         self.C = A[:, A_C]
-        self.D = A[:, A_D:A_D + N_LEDGER] if self.ledger else np.zeros((A.shape[0], 0))
 
     def _attach_state(self) -> None:
         """Make state.x, state.v and state.omega views of :attr:`rows` again
@@ -244,7 +245,7 @@ class Simulation:
             arr = getattr(self.state, name)
             arr[...] = arr[perm]
         # x_ref too: the next build compares the positions with it (quiet_skin)
-        for arr in (self.A, self.S, self.inv_m, self.inv_I, self.nlist.x_ref):
+        for arr in (self.A, self.D, self.S, self.inv_m, self.inv_I, self.nlist.x_ref):
             arr[...] = arr[perm]
         self.nlist.set_radii(self.state.radius)
 
@@ -269,8 +270,8 @@ class Simulation:
     def compute_forces(self) -> None:
         """Forces and torques at the current state (no time advance)."""
         bodies, step, large = self.bundles()
-        compute_forces(bodies, self.nlist.kernel_lists(), step.lx, step.ly, self.params)
-        add_large_forces(bodies, large, step.lx, step.ly, self.params)
+        compute_forces(bodies, step, self.params, self.nlist.kernel_lists(), large,
+                       np.zeros_like(self.workspace.acc), True)
 
     # ------------------------------------------------------------------ stepping
     def bundles(self) -> tuple[Bodies, Step, LargeLists]:
@@ -279,7 +280,7 @@ class Simulation:
         self._attach_state()
         s, nl = self.state, self.nlist
         bodies = Bodies(s.x, s.v, s.omega, self.A, self.S, self.inv_m, self.inv_I, nl.small, s.image,
-                        self.rows)
+                        self.rows, self.D)
         lx, ly = s.box.periods                  # 0 in an open direction
         step = Step(float(self.dt), float(self.gravity), lx, ly, float(self.skin_large),
                     float(self._d_small_at_large_build))
@@ -350,7 +351,7 @@ class Simulation:
             return np.zeros(N_CHANNELS)
         s = self.state
         acc = np.zeros_like(self.workspace.acc)
-        half_interval_powers(s.v, s.omega, self.A, self.inv_m, self.inv_I,
+        half_interval_powers(s.v, s.omega, self.A, self.D, self.inv_m, self.inv_I,
                               self.dt, self.gravity, acc)
         return 0.5 * self.dt * acc.sum(axis=0)
 
