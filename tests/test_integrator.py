@@ -95,6 +95,7 @@ def test_state_arrays_are_views_of_the_rows():
         assert np.shares_memory(arr, sim.rows)
     assert not np.array_equal(st.v, v0)
     assert np.array_equal(sim.rows[:, 3:6], st.v)
+    assert np.array_equal(sim.rows[:, 0:3], st.x)         # the kick pass drifts columns 0..2
     st.v = np.zeros((st.n, 3))                            # an array assigned: the next run takes it
     sim.run(1)
     assert np.shares_memory(st.v, sim.rows)

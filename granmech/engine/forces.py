@@ -312,7 +312,13 @@ def _kicked_powers(R, A, D, inv_m, inv_I, h, gz, i, d):
     """The powers of :func:`body_powers` at body i's velocities after the
     half kick v + h F/m (+ h g for a free body), w + h T/I: those of the
     full step, v_{n+1} (the arithmetic of :func:`granmech.engine.kick.kick`,
-    term for term)."""
+    term for term).
+
+    With velocity Verlet the kinetic energy changes over the kicks that use
+    the forces of step n+1 (from v_{n+1/2} to v_{n+3/2}) by exactly
+    dt F_{n+1} . v_{n+1}: booking the dissipative forces at the full-step
+    velocities v_{n+1} makes the ledger consistent with the integrator (the
+    half-step velocities would leave an error of order eta dt / m)."""
     im = inv_m[i]
     ii = inv_I[i]
     g = h * gz if im > 0.0 else 0.0

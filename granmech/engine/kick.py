@@ -197,6 +197,7 @@ def kick(bodies, step, x_ref, lim2, ws, then_drift):
             R[i, ROW_W + 1] = w1
             R[i, ROW_W + 2] = w2
             if then_drift:
+                # the row's first three columns are the position (ROW_X = 0)
                 d2 = _drift_at(R, dt, v0, v1, v2, lx, ly, image, x_ref, small, i)
                 e = d2 - lim2[i]
                 if d2 > dm:
