@@ -8,8 +8,8 @@ for any number of threads (ARCHITECTURE.md, "The force loop").
 
 With the energy ledger, each range also books the power of every dissipation
 channel of its bodies once their forces are complete (:func:`_range_powers`):
-the dissipative parts are summed in a scratch array of the range, which stays
-in the cache, and are written out (``bodies.D``) only when asked (``keep``).
+the dissipative parts are summed in a scratch array of the range and are
+written out (``bodies.D``) only when asked (``keep``).
 
 Every index into the bodies' arrays and the block buffer is unsigned (``U``):
 numba then leaves out its negative-index wraparound, a compare and a select
@@ -501,8 +501,8 @@ def compute_forces(bodies, step, p, lists, large, acc, keep):
     columns), the power [W] of each dissipation channel at the velocities
     after the half kick with these forces (:func:`_kicked_powers`) into
     ``acc`` (a row per chunk of the kick pass); with ``keep`` also each body's
-    dissipative parts into bodies.D (they are otherwise summed in the cache
-    and not kept).
+    dissipative parts into bodies.D (they are otherwise summed in a scratch
+    array of each range and not kept).
 
     ``lists`` is :meth:`granmech.engine.neighbors.NeighborList.kernel_lists`,
     ``large`` the large bodies' :data:`~granmech.engine.bundles.LargeLists`.
