@@ -44,11 +44,14 @@ def bench_state(material: Material, phi: float = 0.267, side_R: float | None = N
 
 def kernel_times(sim: Simulation, reps: int = 20, groups: int = 5) -> dict:
     """Median seconds per call of the three per-step kernels on the current state:
-    ``forces`` (the force loop), ``kick`` (the fused kick-kick-drift pass, run
-    with dt = 0 so that nothing moves) and ``list_build`` (one Verlet-list build).
+    ``forces`` (the force loop, without the second half kick its ranges make
+    in a run), ``kick`` (that kick-kick-drift over all bodies as a pass of its
+    own, run with dt = 0 so that nothing moves) and ``list_build`` (one
+    Verlet-list build).
     The forces, the ledger and the lists are restored afterwards (the lists
     rebuilt from their reference positions, as on a resume), so the run goes on
     as if it had not been timed."""
+    from .engine.bundles import SecondKick
     from .engine.forces import compute_forces
     from .engine.kick import kick
 
@@ -72,9 +75,10 @@ def kernel_times(sim: Simulation, reps: int = 20, groups: int = 5) -> dict:
 
     bodies, step, large = sim.bundles()
     lists = nl.kernel_lists()
-    t_force = med(lambda: compute_forces(bodies, step, sim.params, lists, large, ws.acc, False), reps)
+    apart = SecondKick(False, False, nl.x_ref, nl.lim2)
+    t_force = med(lambda: compute_forces(bodies, step, sim.params, lists, large, ws, False, apart), reps)
     still = step._replace(dt=0.0, gz=0.0)
-    t_kick = med(lambda: kick(bodies, still, nl.x_ref, nl.lim2, ws, True), reps)
+    t_kick = med(lambda: kick(bodies, still, SecondKick(True, True, nl.x_ref, nl.lim2), ws), reps)
     t_build = med(lambda: nl.build(s.x, s.radius, half_skin), max(1, reps // 10))
     for a, v in zip(kept, saved):
         a[...] = v

@@ -187,11 +187,11 @@ def test_pair_law_runs_in_simd_lanes():
 def test_force_loop_indexes_without_wraparound():
     """The force loop indexes with unsigned integers, so numba adds no
     negative-index wraparound (a compare with 0 and a select at each access
-    through an index read from the lists): with signed indices the loops over
-    the own and the cross-range pairs compile to 40 and 31 such compares, with
-    the same results, so only this test notices.  It compiles the loop over the
-    own pairs and over the cross-range pairs afresh (their IR can then be
-    read), in plain functions: the parallel region around them would take
+    through an index read from the lists): with signed indices the loop over
+    the own pairs compiles to 40 such compares, with the same results, so only
+    this test notices.  It compiles the loop over the own pairs and the
+    evaluation and adding of the cross-range pairs afresh (their IR can then
+    be read), in plain functions: the parallel regions around them would take
     ten times as long to compile."""
     import re
 
@@ -202,8 +202,12 @@ def test_force_loop_indexes_without_wraparound():
         forces._pairs_in_blocks(R, pi, pj, 0, n, lx, ly, p, A, D, forces.U0, buf, bi, bj)
 
     @numba.njit(error_model="numpy")
-    def cross(R, pi, pj, order, n, lx, ly, p, A, D, buf, bi):
-        forces._one_side_in_blocks(R, pi, pj, order, 0, n, True, lx, ly, p, A, D, forces.U0, buf, bi)
+    def cross(R, lists, n, lx, ly, p, A, D, buf, bq, XR, hit):
+        nb = forces.U0
+        for q in range(forces.U0, forces.U(n)):
+            nb = forces._store_pair(buf, bq, nb, R, forces.U(lists.cross_i[q]), forces.U(lists.cross_j[q]),
+                                    q, lx, ly, p, XR, hit)
+        forces._cross_shares(A, D, lists, XR, hit, 0, forces.U0)
 
     st = _packing(5)
     sim = Simulation(st, MAT, dt=1e-10)
@@ -214,8 +218,9 @@ def test_force_loop_indexes_without_wraparound():
     bj = np.empty(forces.BLK, np.uint32)
     A, D = bodies.A.copy(), bodies.D.copy()
     own(bodies.rows, lists.own_i, lists.own_j, 1, step.lx, step.ly, sim.params, A, D, buf, bi, bj)
-    cross(bodies.rows, lists.cross_i, lists.cross_j, lists.cross_by_j, 1, step.lx, step.ly, sim.params,
-          A, D, buf, bi)
+    XR = np.zeros(forces.NRES * len(lists.cross_i))
+    hit = np.zeros(len(lists.cross_i), np.uint64)
+    cross(bodies.rows, lists, 1, step.lx, step.ly, sim.params, A, D, buf, bi, XR, hit)
     for fn in (own, cross):
         ir = "\n".join(fn.inspect_llvm().values())
         negative_tests = len(re.findall(r"icmp slt i64 %[\w.$\"]+, 0\b", ir))
@@ -242,3 +247,39 @@ def test_force_loop_books_the_powers_at_the_full_step_velocities():
     got = sim.workspace.acc.sum(axis=0)
     assert np.all(np.abs(want) > 0)
     assert np.allclose(got, want, rtol=1e-10, atol=0)
+
+
+def test_force_ranges_kick_as_the_kick_pass_does():
+    """In the stepping loop each force range kicks its own bodies as soon as
+    their forces are complete: the same bodies, forces, powers, displacement
+    maxima and non-finite flags as the forces first and then the kick pass over
+    all chunks, bit for bit, with and without the next step's drift (every
+    output array is first set to a value no step gives, so a store that did
+    not happen shows)."""
+    from granmech.engine.bundles import SecondKick
+    from granmech.engine.forces import compute_forces
+    from granmech.engine.kick import kick
+
+    sim = Simulation(_packing(6), MAT)
+    sim.run(30)
+    bodies, step, large = sim.bundles()
+    nl, ws = sim.nlist, sim.workspace
+    outputs = (sim.rows, sim.A, sim.D, ws.acc, ws.dmax, ws.bad)
+    start = [a.copy() for a in outputs]
+    lists = nl.kernel_lists()
+    for then_drift in (True, False):
+        got = []
+        for in_ranges in (True, False):
+            for a, b in zip(outputs, start):
+                a[...] = b
+            ws.dmax[...] = 7.0
+            ws.bad[...] = 7
+            plan = SecondKick(True, then_drift, nl.x_ref, nl.lim2)
+            compute_forces(bodies, step, sim.params, lists, large, ws, not then_drift,
+                           plan if in_ranges else plan._replace(on=False))
+            if not in_ranges:
+                kick(bodies, step, plan, ws)
+            got.append([a.copy() for a in outputs])
+        assert np.all(got[0][5] == 0) and np.all(got[0][4][:, 0] < 7.0)
+        for name, a, b in zip(("rows", "A", "D", "acc", "dmax", "bad"), *got):
+            assert np.array_equal(a, b), name

@@ -5,8 +5,9 @@ custom experiments: docs/engine.md).
 ==========================  ================================================
 :mod:`.bundles`             the named bundles the compiled kernels take
 :mod:`.neighbors`           cell grid, half Verlet lists in body ranges, per-body skins
-:mod:`.forces`              the force loop (pair law in SIMD lanes)
-:mod:`.kick`                kicks, drift, booked power per channel, :func:`advance`
+:mod:`.verlet`              kick and drift of a chunk, booked power per channel
+:mod:`.forces`              the force loop (pair law in SIMD lanes), each range's kick
+:mod:`.kick`                first half kick and drift, the stepping loop :func:`advance`
 :mod:`.energy`              potential energy and contact counts
 :mod:`.simulation`          :class:`Simulation`: state, lists, run, energies, restore
 ==========================  ================================================

@@ -8,6 +8,15 @@ from collections import namedtuple
 #: the inertia shares Z/m [1/kg], Z/I [1/(kg m^2)] of the friction update
 ROW_X, ROW_V, ROW_W, ROW_S, ROW_WIDTH = 0, 3, 6, 9, 12
 
+#: columns of a body's row of the accumulator A (:attr:`granmech.engine.Simulation.A`)
+#: that the force loop adds into: force [A_F, A_F+3), torque [A_T, A_T+3) and
+#: contact count A_C; one row of 64 bytes (one cache line) per body
+A_F, A_T, A_C = 0, 3, 6
+N_ACC = 8
+#: dissipative components per body kept for the energy ledger
+#: (:func:`granmech.engine.forces._add_i`)
+N_LEDGER = 12
+
 #: every per-body array of a step (SI): positions, velocities, angular velocities,
 #: the accumulator A of the force loop (per body: force, torque, contact count;
 #: columns in :mod:`granmech.engine.forces`, A_F ...), radius and inertia shares
@@ -29,6 +38,12 @@ PairLists = namedtuple("PairLists", ["own_i", "own_j", "own_start", "cross_i", "
 
 #: the large bodies' candidate lists and their positions at the last build
 LargeLists = namedtuple("LargeLists", ["ids", "start", "index", "x_ref"])
+
+#: the second half kick of a force evaluation (:func:`granmech.engine.verlet.kick_chunk`):
+#: whether the force ranges make it (``on``), whether the next step's first half
+#: kick and drift follow (``then_drift``), the bodies' positions at the last list
+#: build [m] and their squared half skins [m^2]
+SecondKick = namedtuple("SecondKick", ["on", "then_drift", "x_ref", "lim2"])
 
 #: what a step accumulates: the work per channel [J], per-chunk power sums, the
 #: per-chunk largest displacements and non-finite flags

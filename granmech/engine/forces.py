@@ -9,7 +9,11 @@ for any number of threads (ARCHITECTURE.md, "The force loop").
 With the energy ledger, each range also books the power of every dissipation
 channel of its bodies once their forces are complete (:func:`_range_powers`):
 the dissipative parts are summed in a scratch array of the range and are
-written out (``bodies.D``) only when asked (``keep``).
+written out (``bodies.D``) only when asked (``keep``).  In the stepping loop
+each range then makes the second half kick of its bodies
+(:func:`granmech.engine.verlet.kick_chunk`) while their rows are still in
+the cache: the pairs across ranges and those of the large bodies are
+evaluated before the ranges start, so no range reads another's bodies.
 
 Every index into the bodies' arrays and the block buffer is unsigned (``U``):
 numba then leaves out its negative-index wraparound, a compare and a select
@@ -22,23 +26,11 @@ import numpy as np
 from numba import njit, prange
 
 from ..contact import N_PAIR_RESULTS, pair_interaction, params_in_registers
+from .bundles import A_C, A_F, A_T, N_ACC, N_LEDGER, ROW_S, ROW_V, ROW_W, ROW_X
 from .neighbors import closer_than, minimum_image
-from .bundles import ROW_S, ROW_V, ROW_W, ROW_X
 from .prefetch import prefetch_at, prefetch_row
+from .verlet import body_powers, has_ledger, kick_chunk
 
-#: dissipative components per body kept for the energy ledger (see :func:`_add_i`)
-N_LEDGER = 12
-#: columns of the per-body accumulator A that the force loop adds into: force
-#: [A_F, A_F+3), torque [A_T, A_T+3) and contact count A_C; one row of 64 bytes
-#: (one cache line) per body
-A_F, A_T, A_C = 0, 3, 6
-N_ACC = 8
-
-
-@njit(cache=True, inline="always")
-def has_ledger(D):
-    """Whether D (a body's or a range's dissipative parts) has the ledger's columns."""
-    return D.shape[1] == N_LEDGER
 
 
 @njit(cache=True, inline="always")
@@ -213,11 +205,17 @@ UAHEAD = U(AHEAD)
 
 
 @njit(cache=True, inline="always")
-def _prefetch_body(R, A, j):
-    """Hint the rows of body j that a pair reads (R: its first and last
-    values, the row's two cache lines) and adds into (A)."""
+def _prefetch_inputs(R, j):
+    """Hint the row of body j that a pair reads (its first and last values:
+    the row's two cache lines)."""
     prefetch_row(R, j)
     prefetch_at(R, j, R.shape[1] - 1)
+
+
+@njit(cache=True, inline="always")
+def _prefetch_body(R, A, j):
+    """Hint the rows of body j that a pair reads (R) and adds into (A)."""
+    _prefetch_inputs(R, j)
     prefetch_row(A, j)
 
 
@@ -255,37 +253,6 @@ def _pairs_in_blocks(R, pi, pj, k0, k1, lx, ly, p, A, D, lo, buf, bi, bj):
 
 
 @njit(cache=True, inline="always")
-def _one_side_in_blocks(R, pi, pj, order, q0, q1, j_side, lx, ly, p, A, D, lo, buf, bi):
-    """Add one body's share of the cross-range pairs that overlap: pairs
-    k = q (i's share) or k = order[q] (j's share, ``j_side``), q0 <= q < q1,
-    each evaluated as (pi[k], pj[k]) -- the same inputs from either side, so
-    the same results -- BLK at a time, added in order."""
-    nb = U0
-    end = U(q1)
-    for q in range(U(q0), end):
-        if q + UAHEAD < end:
-            ka = U(order[q + UAHEAD]) if j_side else q + UAHEAD
-            _prefetch_body(R, A, pi[ka])
-            _prefetch_body(R, A, pj[ka])
-        k = U(order[q]) if j_side else q
-        i = U(pi[k])
-        j = U(pj[k])
-        t = _gather(buf, nb, R, i, j, lx, ly)
-        bi[nb] = j if j_side else i
-        nb += t
-        if nb == UBLK or (q == end - U1 and nb > U0):
-            _pair_block(buf, p)
-            res = buf[NIN * BLK:]
-            for kk in range(nb):
-                b = U(bi[kk])
-                if j_side:
-                    _add_j(A, D, b, b - lo, res, kk, UBLK)
-                else:
-                    _add_i(A, D, b, b - lo, res, kk, UBLK)
-            nb = U0
-
-
-@njit(cache=True, inline="always")
 def _zero_body(A, i):
     """Body i's row of the accumulator A set to zero."""
     for m in range(N_ACC):   # a literal count: the stores are unrolled
@@ -293,25 +260,10 @@ def _zero_body(A, i):
 
 
 @njit(cache=True, inline="always")
-def body_powers(A, D, i, d, v0, v1, v2, w0, w1, w2):
-    """Power [W] of body i's dissipative forces per channel at velocity v, spin w:
-    (normal, sliding, rolling, twisting), each -D . (v or w) with D its
-    dissipative parts (row d of D, :func:`_add_i`); the twisting torque is
-    T - (sliding + rolling torque), T its torque A[i, A_T:A_T+3]."""
-    pn = -(D[d, 0] * v0 + D[d, 1] * v1 + D[d, 2] * v2)
-    ps = -(D[d, 3] * v0 + D[d, 4] * v1 + D[d, 5] * v2
-           + D[d, 6] * w0 + D[d, 7] * w1 + D[d, 8] * w2)
-    pr = -(D[d, 9] * w0 + D[d, 10] * w1 + D[d, 11] * w2)
-    pt = -((A[i, A_T] - D[d, 6] - D[d, 9]) * w0 + (A[i, A_T + 1] - D[d, 7] - D[d, 10]) * w1
-           + (A[i, A_T + 2] - D[d, 8] - D[d, 11]) * w2)
-    return pn, ps, pr, pt
-
-
-@njit(cache=True, inline="always")
 def _kicked_powers(R, A, D, inv_m, inv_I, h, gz, i, d):
     """The powers of :func:`body_powers` at body i's velocities after the
     half kick v + h F/m (+ h g for a free body), w + h T/I: those of the
-    full step, v_{n+1} (the arithmetic of :func:`granmech.engine.kick.kick`,
+    full step, v_{n+1} (the arithmetic of :func:`granmech.engine.verlet.kick_chunk`,
     term for term).
 
     With velocity Verlet the kinetic energy changes over the kicks that use
@@ -363,32 +315,80 @@ def _range_powers(R, A, D, inv_m, inv_I, small, h, gz, lo, c, nranges, acc):
 @njit(cache=True, inline="always")
 def _store_block(buf, bq, nb, p, LR):
     """Evaluate the block and store the results of its first nb pairs in the
-    columns bq[k] of LR (NRES rows of nq values, flat)."""
+    rows bq[k] of LR (NRES values per pair, flat: a pair's results side by side)."""
     _pair_block(buf, p)
-    nq = U(LR.shape[0] // NRES)
     for k in range(nb):
+        o = U(bq[k]) * U(NRES)
         for m in range(NRES):
-            LR[U(m) * nq + bq[k]] = buf[_at(NIN + m, U(k))]
+            LR[o + U(m)] = buf[_at(NIN + m, U(k))]
+
+
+@njit(cache=True, inline="always")
+def _store_pair(buf, bq, nb, R, i, j, q, lx, ly, p, LR, hit):
+    """Gather pair (i, j) into column nb of the block as pair q of LR (see
+    :func:`_push`): hit[q] = 1 if the two overlap, else 0; a full block is
+    evaluated and its results stored (:func:`_store_block`).  The new fill."""
+    t = _gather(buf, nb, R, i, j, lx, ly)
+    hit[q] = t
+    bq[nb] = q
+    nb += t
+    if nb == UBLK:
+        _store_block(buf, bq, nb, p, LR)
+        return U0
+    return nb
 
 
 @njit(cache=True, inline="always")
 def _large_results(R, large, lx, ly, p, LR, hit, buf, bq):
     """Every listed pair (large body b, partner large.index[q]), evaluated once:
-    hit[q] = 1 where the two overlap, and then the results in column q of LR."""
+    hit[q] = 1 where the two overlap, and then the results in row q of LR."""
     ids, start, index = large.ids, large.start, large.index
     nb = U0
     for b in range(ids.shape[0]):
         i = U(ids[b])
         for q in range(start[b], start[b + 1]):
-            t = _gather(buf, nb, R, i, U(index[q]), lx, ly)
-            hit[q] = t
-            bq[nb] = q
-            nb += t
-            if nb == UBLK:
-                _store_block(buf, bq, nb, p, LR)
-                nb = U0
+            nb = _store_pair(buf, bq, nb, R, i, U(index[q]), U(q), lx, ly, p, LR, hit)
     if nb > U0:
         _store_block(buf, bq, nb, p, LR)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _cross_results(R, lists, lx, ly, p, XR, xhit):
+    """Every cross-range pair (lists.cross_i[q], lists.cross_j[q]) evaluated
+    once, in parallel over the ranges of their i: xhit[q] and the results in
+    row q of XR, which both ranges then add (:func:`_cross_shares`)."""
+    ci, cj, start = lists.cross_i, lists.cross_j, lists.cross_i_start
+    for c in prange(start.shape[0] - 1):
+        buf = np.zeros(NROW * BLK)
+        bq = np.empty(BLK, np.uint32)
+        nb = U0
+        end = U(start[c + 1])
+        for q in range(U(start[c]), end):
+            if q + UAHEAD < end:
+                _prefetch_inputs(R, ci[q + UAHEAD])
+                _prefetch_inputs(R, cj[q + UAHEAD])
+            nb = _store_pair(buf, bq, nb, R, U(ci[q]), U(cj[q]), q, lx, ly, p, XR, xhit)
+        if nb > U0:
+            _store_block(buf, bq, nb, p, XR)
+
+
+@njit(cache=True, inline="always")
+def _cross_shares(A, D, lists, XR, xhit, c, lo):
+    """Add range c's shares of its cross-range pairs that overlap, from their
+    results in XR: i's share of the pairs listed in its rows, then j's share
+    of the pairs whose j it holds, each in list order (D: the dissipative
+    parts of the bodies from lo on)."""
+    ci, cj, by_j = lists.cross_i, lists.cross_j, lists.cross_by_j
+    istart, jstart = lists.cross_i_start, lists.cross_j_start
+    for q in range(U(istart[c]), U(istart[c + 1])):
+        if xhit[q]:
+            i = U(ci[q])
+            _add_i(A, D, i, i - lo, XR, q * U(NRES), U1)
+    for q in range(U(jstart[c]), U(jstart[c + 1])):
+        k = U(by_j[q])
+        if xhit[k]:
+            j = U(cj[k])
+            _add_j(A, D, j, j - lo, XR, k * U(NRES), U1)
 
 
 @njit(cache=True, inline="always")
@@ -397,11 +397,10 @@ def _large_partners_in_range(A, D, large, small, LR, hit, lo, hi):
     (in list order, after their small-small pairs: the order of the sums is
     that of a serial loop over the large bodies' lists)."""
     index = large.index
-    nq = U(index.shape[0])
-    for q in range(U0, nq):
+    for q in range(U0, U(index.shape[0])):
         j = U(index[q])
         if hit[q] and j >= U(lo) and j < U(hi) and small[j]:
-            _add_j(A, D, j, j - U(lo), LR, q, nq)
+            _add_j(A, D, j, j - U(lo), LR, q * U(NRES), U1)
 
 
 @njit(cache=True, inline="always")
@@ -414,62 +413,100 @@ def _slot(ids, i):
 
 
 @njit(cache=True, error_model="numpy")
-def _large_bodies(bodies, step, large, LR, hit, acc, keep):
-    """The large bodies' shares of their pairs (and both shares of a pair of two
-    large bodies), in list order; their powers booked into their chunks of acc
-    after the small bodies' (bodies are in index order there: large bodies come
-    last), and with ``keep`` their dissipative parts into bodies.D."""
-    R, A, D, inv_m, inv_I, small = bodies.rows, bodies.A, bodies.D, bodies.inv_m, bodies.inv_I, bodies.small
+def _large_shares(large, small, LR, hit, AL, DL):
+    """The large bodies' shares of their pairs (and both shares of a pair of
+    two large bodies), in list order, into row b of AL (force, torque, count:
+    the columns of A) and of DL (their dissipative parts) for large body b."""
     ids, start, index = large.ids, large.start, large.index
-    nl = ids.shape[0]
-    nq = U(index.shape[0])
-    DL = np.zeros((nl, D.shape[1]))
-    for b in range(nl):
-        i = U(ids[b])
+    for b in range(ids.shape[0]):
         for q in range(U(start[b]), U(start[b + 1])):
             if not hit[q]:
                 continue
-            _add_i(A, DL, i, U(b), LR, q, nq)
+            _add_i(AL, DL, U(b), U(b), LR, q * U(NRES), U1)
             j = U(index[q])
             if not small[j]:
-                _add_j(A, DL, j, U(_slot(ids, j)), LR, q, nq)
-    n = R.shape[0]
-    nacc = acc.shape[0]
-    h = 0.5 * step.dt
-    for b in range(nl):
+                s = U(_slot(ids, j))
+                _add_j(AL, DL, s, s, LR, q * U(NRES), U1)
+
+
+@njit(cache=True, inline="always")
+def _chunk_of(i, n, nacc):
+    """The kick chunk (of nacc equal chunks of n bodies) that holds body i."""
+    cc = i * nacc // n
+    while cc * n // nacc > i:
+        cc -= 1
+    while (cc + 1) * n // nacc <= i:
+        cc += 1
+    return cc
+
+
+@njit(cache=True, inline="always")
+def _large_rows_in_range(A, large, AL, lo, hi):
+    """The large bodies lo <= i < hi: their sums AL into their rows of A (after
+    the range has zeroed them)."""
+    ids = large.ids
+    for b in range(ids.shape[0]):
         i = ids[b]
-        if has_ledger(D):
-            cc = i * nacc // n
-            while cc * n // nacc > i:
-                cc -= 1
-            while (cc + 1) * n // nacc <= i:
-                cc += 1
-            a, e, r, t = _kicked_powers(R, A, DL, inv_m, inv_I, h, step.gz, U(i), U(b))
-            acc[cc, 0] += a
-            acc[cc, 1] += e
-            acc[cc, 2] += r
-            acc[cc, 3] += t
+        if lo <= i < hi:
+            for m in range(N_ACC):
+                A[i, m] = AL[b, m]
+
+
+@njit(cache=True, inline="always")
+def _large_powers_in_range(bodies, step, large, DL, lo, hi, keep, PL):
+    """The large bodies lo <= i < hi, with the ledger: their powers at v_{n+1}
+    into row b of PL (before the range's kick), and with ``keep`` their
+    dissipative parts into bodies.D."""
+    R, A, D, inv_m, inv_I = bodies.rows, bodies.A, bodies.D, bodies.inv_m, bodies.inv_I
+    ids = large.ids
+    if not has_ledger(D):
+        return
+    for b in range(ids.shape[0]):
+        i = ids[b]
+        if lo <= i < hi:
+            PL[b, 0], PL[b, 1], PL[b, 2], PL[b, 3] = _kicked_powers(
+                R, A, DL, inv_m, inv_I, 0.5 * step.dt, step.gz, U(i), U(b))
             if keep:
                 for m in range(N_LEDGER):
                     D[i, m] = DL[b, m]
 
 
+@njit(cache=True, inline="always")
+def _book_large_powers(large, PL, lo, hi, n, acc):
+    """Add the powers PL of the large bodies lo <= i < hi to their chunks of acc,
+    after the small bodies' sums (in the order of large.ids)."""
+    ids = large.ids
+    for b in range(ids.shape[0]):
+        i = ids[b]
+        if lo <= i < hi:
+            cc = _chunk_of(i, n, acc.shape[0])
+            for k in range(4):
+                acc[cc, k] += PL[b, k]
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
-def _small_bodies(bodies, step, p, lists, large, LR, hit, acc, keep):
-    """The parallel region of :func:`compute_forces`: the small bodies' forces,
-    powers and (with ``keep``) dissipative parts, range by range."""
+def _ranges(bodies, step, p, lists, large, LR, hit, XR, xhit, AL, DL, ws, keep, second_kick):
+    """The parallel region of :func:`compute_forces`: each range's forces,
+    powers and (with ``keep``) dissipative parts; with ``second_kick.on``
+    the second half kick of its chunks, which books the small bodies' powers
+    (:func:`granmech.engine.verlet.kick_chunk`), else the powers alone
+    (:func:`_range_powers`)."""
     R, A, D = bodies.rows, bodies.A, bodies.D
     inv_m, inv_I, small = bodies.inv_m, bodies.inv_I, bodies.small
     lx, ly, h, gz = step.lx, step.ly, 0.5 * step.dt, step.gz
-    own_i, own_j, own_start, cross_i, cross_j, cross_i_start, cross_by_j, cross_j_start = lists
+    own_i, own_j, own_start = lists.own_i, lists.own_j, lists.own_start
+    acc, dmax, bad = ws.acc, ws.dmax, ws.bad
     n = R.shape[0]
+    nl = large.ids.shape[0]
     nled = D.shape[1]
     nchunks = own_start.shape[0] - 1
+    per = acc.shape[0] // nchunks
     for c in prange(nchunks):
         lo = c * n // nchunks
         hi = (c + 1) * n // nchunks
         for i in range(U(lo), U(hi)):
             _zero_body(A, i)
+        _large_rows_in_range(A, large, AL, lo, hi)
         Dr = np.zeros((hi - lo, nled))
         ulo = U(lo)
         buf = np.zeros(NROW * BLK)
@@ -477,21 +514,25 @@ def _small_bodies(bodies, step, p, lists, large, LR, hit, acc, keep):
         bj = np.empty(BLK, np.uint32)
         _pairs_in_blocks(R, own_i, own_j, own_start[c], own_start[c + 1],
                          lx, ly, p, A, Dr, ulo, buf, bi, bj)
-        _one_side_in_blocks(R, cross_i, cross_j, cross_by_j, cross_i_start[c],
-                            cross_i_start[c + 1], False, lx, ly, p, A, Dr, ulo, buf, bi)
-        _one_side_in_blocks(R, cross_i, cross_j, cross_by_j, cross_j_start[c],
-                            cross_j_start[c + 1], True, lx, ly, p, A, Dr, ulo, buf, bi)
+        _cross_shares(A, Dr, lists, XR, xhit, c, ulo)
         _large_partners_in_range(A, Dr, large, small, LR, hit, lo, hi)
-        _range_powers(R, A, Dr, inv_m, inv_I, small, h, gz, lo, c, nchunks, acc)
+        PL = np.zeros((nl, 4))
+        _large_powers_in_range(bodies, step, large, DL, lo, hi, keep, PL)
         if keep and nled > 0:
             for i in range(lo, hi):
                 if small[i]:
                     for m in range(N_LEDGER):
                         D[i, m] = Dr[i - lo, m]
+        if second_kick.on:
+            for cc in range(c * per, (c + 1) * per):
+                kick_chunk(bodies, step, second_kick, dmax, bad, cc, Dr, lo, acc)
+        else:
+            _range_powers(R, A, Dr, inv_m, inv_I, small, h, gz, lo, c, nchunks, acc)
+        _book_large_powers(large, PL, lo, hi, n, acc)
 
 
 @njit(cache=True, error_model="numpy")
-def compute_forces(bodies, step, p, lists, large, acc, keep):
+def compute_forces(bodies, step, p, lists, large, ws, keep, second_kick):
     """Forces, torques [N, N m] and contact counts of all pairs into the
     accumulator ``bodies.A`` (a :data:`~granmech.engine.bundles.Bodies`; the
     pairs' inputs are read from ``bodies.rows``, see :func:`_gather`), for the
@@ -500,33 +541,44 @@ def compute_forces(bodies, step, p, lists, large, acc, keep):
     and the kernel parameters p.  With the ledger (``bodies.D`` has N_LEDGER
     columns), the power [W] of each dissipation channel at the velocities
     after the half kick with these forces (:func:`_kicked_powers`) into
-    ``acc`` (a row per chunk of the kick pass); with ``keep`` also each body's
-    dissipative parts into bodies.D (they are otherwise summed in a scratch
-    array of each range and not kept).
+    ``ws.acc`` (a row per chunk of the kick pass); with ``keep`` also each
+    body's dissipative parts into bodies.D (they are otherwise summed in a
+    scratch array of each range and not kept).  With ``second_kick.on``
+    (a :data:`~granmech.engine.bundles.SecondKick`) each range then makes
+    the second half kick of its bodies (:func:`granmech.engine.verlet.kick_chunk`,
+    into ``ws.bad`` and ``ws.dmax``).
 
     ``lists`` is :meth:`granmech.engine.neighbors.NeighborList.kernel_lists`,
     ``large`` the large bodies' :data:`~granmech.engine.bundles.LargeLists`.
     The listed pairs that overlap are evaluated BLK at a time in SIMD lanes.
 
-    The large bodies' pairs are evaluated first (serial, in list order).
-    Then one parallel region over the body ranges: each range zeroes its
-    bodies' rows of A (here rather than in the kick pass after their last
-    use: the kick then only reads them, and their lines are written back
-    once per step instead of twice), adds the pairs inside it to both
-    bodies, then i's share of the cross-range pairs listed in its rows, then
-    j's share of the cross-range pairs whose j it holds (in list order), then
-    its bodies' shares of the large pairs, and books its bodies' powers.  A
-    cross-range pair is thus evaluated twice, once by each range, from the
-    same inputs; no range writes to another's bodies, and every body's sum
-    is taken in a fixed order: the result is bit-identical whatever the
-    number of threads.  Last, the large bodies' own shares (serial).
+    First, serially, every pair of a large body is evaluated and the large
+    bodies' shares are summed.  Then, in parallel, every pair across two
+    ranges is evaluated once.  Last, one parallel region over the body
+    ranges: each range zeroes its bodies' rows of A (here rather than in the
+    kick after their last use: the kick then only reads them), adds the
+    pairs inside it to both bodies, then i's share of the cross-range pairs
+    listed in its rows, then j's share of the cross-range pairs whose j it
+    holds (in list order), then its bodies' shares of the large pairs, and
+    books its bodies' powers.  No range reads or writes another's bodies,
+    so a range can kick its bodies as soon as it is done, and every body's
+    sum is taken in a fixed order: the result is bit-identical whatever the
+    number of threads.
     """
+    R = bodies.rows
     nq = large.index.shape[0]
+    nl = large.ids.shape[0]
     LR = np.empty(NRES * nq)
     hit = np.zeros(nq, np.uint64)
+    AL = np.zeros((nl, N_ACC))
+    DL = np.zeros((nl, bodies.D.shape[1]))
     if nq > 0:
         buf = np.zeros(NROW * BLK)
         bq = np.empty(BLK, np.uint32)
-        _large_results(bodies.rows, large, step.lx, step.ly, p, LR, hit, buf, bq)
-    _small_bodies(bodies, step, p, lists, large, LR, hit, acc, keep)
-    _large_bodies(bodies, step, large, LR, hit, acc, keep)
+        _large_results(R, large, step.lx, step.ly, p, LR, hit, buf, bq)
+        _large_shares(large, bodies.small, LR, hit, AL, DL)
+    ncross = lists.cross_i_start[-1]
+    XR = np.empty(NRES * ncross)
+    xhit = np.zeros(ncross, np.uint64)
+    _cross_results(R, lists, step.lx, step.ly, p, XR, xhit)
+    _ranges(bodies, step, p, lists, large, LR, hit, XR, xhit, AL, DL, ws, keep, second_kick)

@@ -17,8 +17,9 @@ from ..material import Material, ParameterError
 from ..state import ARRAY_FIELDS, State
 from ..timestep import V_MAX_DEFAULT, check_timestep, default_timestep
 from .energy import contact_counts, potential_energy
-from .forces import A_C, A_F, A_T, N_ACC, N_LEDGER, compute_forces
-from .bundles import ROW_S, ROW_V, ROW_W, ROW_WIDTH, ROW_X, Bodies, LargeLists, Step, Workspace
+from .bundles import (A_C, A_F, A_T, N_ACC, N_LEDGER, ROW_S, ROW_V, ROW_W, ROW_WIDTH, ROW_X, Bodies,
+                      LargeLists, SecondKick, Step, Workspace)
+from .forces import compute_forces
 from .kick import DONE, NCHUNKS, NONFINITE, REBUILD, REBUILD_LARGE, advance, force_kick, half_interval_powers
 from .neighbors import NeighborList
 
@@ -270,8 +271,10 @@ class Simulation:
     def compute_forces(self) -> None:
         """Forces and torques at the current state (no time advance)."""
         bodies, step, large = self.bundles()
-        compute_forces(bodies, step, self.params, self.nlist.kernel_lists(), large,
-                       np.zeros_like(self.workspace.acc), True)
+        ws, nl = self.workspace, self.nlist
+        compute_forces(bodies, step, self.params, nl.kernel_lists(), large,
+                       ws._replace(acc=np.zeros_like(ws.acc)), True,
+                       SecondKick(False, False, nl.x_ref, nl.lim2))
 
     # ------------------------------------------------------------------ stepping
     def bundles(self) -> tuple[Bodies, Step, LargeLists]:
