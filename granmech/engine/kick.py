@@ -25,7 +25,7 @@ from numba import njit, prange
 from .bundles import A_F, A_T, SecondKick
 from .forces import compute_forces
 from .neighbors import minimum_image
-from .verlet import drift_at, body_powers, kick_chunk
+from .verlet import body_powers, drift_at, kick_chunk
 
 #: number of work chunks of the parallel kick/drift loops
 NCHUNKS = 64
