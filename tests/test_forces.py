@@ -281,5 +281,6 @@ def test_force_ranges_kick_as_the_kick_pass_does():
                 kick(bodies, step, plan, ws)
             got.append([a.copy() for a in outputs])
         assert np.all(got[0][5] == 0) and np.all(got[0][4][:, 0] < 7.0)
+        assert not np.array_equal(got[0][0], start[0]) and not np.array_equal(got[1][0], start[0])
         for name, a, b in zip(("rows", "A", "D", "acc", "dmax", "bad"), *got):
             assert np.array_equal(a, b), name

@@ -187,16 +187,47 @@ def _add_j(A, D, j, d, r, o, s):
 
 
 @njit(cache=True, inline="always")
+def _add_both(A, D, i, j, lo, r, o, s):
+    """Add both shares of a pair's results (as :func:`_add_i` to i and
+    :func:`_add_j` to j, D holding the bodies from lo on), each result read
+    once: the compiler cannot know that the stores into A and D leave r
+    unchanged, and would read the shared ones again for j."""
+    f = (r[o + U(R_F) * s], r[o + U(R_F + 1) * s], r[o + U(R_F + 2) * s])
+    ti = (r[o + U(R_TI) * s], r[o + U(R_TI + 1) * s], r[o + U(R_TI + 2) * s])
+    tj = (r[o + U(R_TJ) * s], r[o + U(R_TJ + 1) * s], r[o + U(R_TJ + 2) * s])
+    A[i, A_C] += 1.0
+    A[j, A_C] += 1.0
+    for m in range(3):
+        A[i, A_F + m] += f[m]
+        A[i, A_T + m] += ti[m]
+        A[j, A_F + m] -= f[m]
+        A[j, A_T + m] += tj[m]
+    if not has_ledger(D):
+        return
+    di = i - lo
+    dj = j - lo
+    for m in range(3):
+        damp = r[o + U(R_DAMP + m) * s]
+        slide = r[o + U(R_SLIDE + m) * s]
+        roll = r[o + U(R_ROLL + m) * s]
+        D[di, m] += damp
+        D[di, 3 + m] += slide
+        D[di, 6 + m] += r[o + U(R_SLIDE_TI + m) * s]
+        D[di, 9 + m] += roll
+        D[dj, m] -= damp
+        D[dj, 3 + m] -= slide
+        D[dj, 6 + m] += r[o + U(R_SLIDE_TJ + m) * s]
+        D[dj, 9 + m] -= roll
+
+
+@njit(cache=True, inline="always")
 def _flush(buf, bi, bj, nb, p, A, D, lo):
     """Evaluate the block and add its first nb pairs (bi[k], bj[k]) to both
     bodies (D: the dissipative parts of the bodies from lo on)."""
     _pair_block(buf, p)
     res = buf[NIN * BLK:]
     for k in range(nb):
-        i = U(bi[k])
-        j = U(bj[k])
-        _add_i(A, D, i, i - lo, res, k, UBLK)
-        _add_j(A, D, j, j - lo, res, k, UBLK)
+        _add_both(A, D, U(bi[k]), U(bj[k]), lo, res, k, UBLK)
 
 
 #: pairs ahead whose partner rows the force loop asks the cache for (:func:`_prefetch_body`)

@@ -118,8 +118,8 @@ def kick_chunk(bodies, step, second_kick, dmax, bad, c, Dr, lo, acc):
     body order into acc[c] (zeros without the ledger).
 
     Into the workspace's arrays (:data:`~granmech.engine.bundles.Workspace`;
-    passed as arrays: with numba 0.68, stores into a bundle's array made in
-    a parallel loop through this inlined function did not reach the array): the
+    passed as arrays: stores into a bundle's array in a parallel loop can be
+    lost, numba issue #7135, and were here with numba 0.68): the
     chunk's non-finite flag ``bad[c]`` and (with ``then_drift``) its
     displacement maxima ``dmax[c]``: the largest squared displacement d^2
     [m^2] of a small body since the list build (``second_kick.x_ref``) and the
