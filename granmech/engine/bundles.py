@@ -19,7 +19,7 @@ N_LEDGER = 12
 
 #: every per-body array of a step (SI): positions, velocities, angular velocities,
 #: the accumulator A of the force loop (per body: force, torque, contact count;
-#: columns in :mod:`granmech.engine.forces`, A_F ...), radius and inertia shares
+#: columns A_F, A_T, A_C above), radius and inertia shares
 #: (N, 3), inverse masses and inertias (0 for a held body), the small-body mask,
 #: the periodic images, the bodies' rows, of which x, v, w and S are views (the
 #: force loop and the kick pass read the rows), and D, the 12 dissipative parts

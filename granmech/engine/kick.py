@@ -11,8 +11,8 @@ One step (solid spheres, no orientation needed)::
 
 The work of every dissipation channel is accumulated as dt D_{n+1} . v_{n+1}:
 exactly the kinetic energy the dissipative forces remove in the scheme
-(:func:`granmech.engine.forces._kicked_powers`), so that the energy ledger closes to the integrator's own
-(second-order, non-accumulating) error.
+(:func:`granmech.engine.forces._kicked_powers`), so that the energy ledger
+closes to the integrator's own (second-order, non-accumulating) error.
 """
 
 from __future__ import annotations
