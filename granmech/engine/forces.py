@@ -29,7 +29,7 @@ from ..contact import N_PAIR_RESULTS, pair_interaction, params_in_registers
 from .bundles import A_C, A_F, A_T, N_ACC, N_LEDGER, ROW_S, ROW_V, ROW_W, ROW_X
 from .neighbors import closer_than, minimum_image
 from .prefetch import prefetch_at, prefetch_row
-from .verlet import body_powers, has_ledger, kick_chunk
+from .verlet import U, body_powers, has_ledger, kick_chunk
 
 
 
@@ -42,9 +42,8 @@ def touching(x, radius, i, j, lx, ly):
 #: pairs per block of the vectorised force loop (a literal size: the compiler
 #: then proves that the rows of the block buffer do not overlap)
 BLK = 64
-#: the unsigned index type of the force loop, and its constants (numba freezes
+#: constants of the unsigned index type U of the force loop (numba freezes
 #: them as uint64 values)
-U = np.uint64
 U0, U1, UBLK = U(0), U(1), U(BLK)
 #: rows of the block buffer: inputs (separation 3, velocities 6, spins 6,
 #: radii 2, inertia shares 4) and the pair's results used by the integrator

@@ -19,6 +19,10 @@ from numba import njit
 from .bundles import A_C, A_F, A_T, N_LEDGER, ROW_S, ROW_V, ROW_W
 from .neighbors import minimum_image
 
+#: the unsigned index type of the kick and the force loop: numba then leaves out
+#: its negative-index wraparound (a compare and a select) at every access
+U = np.uint64
+
 
 @njit(cache=True, inline="always")
 def _wrap_axis(x, image, i, k, L):
@@ -131,8 +135,9 @@ def kick_chunk(bodies, step, second_kick, dmax, bad, c, Dr, lo, acc):
     n = R.shape[0]
     nchunks = bad.shape[0]
     h = 0.5 * dt
-    start = c * n // nchunks
-    end = (c + 1) * n // nchunks
+    start = U(c * n // nchunks)
+    end = U((c + 1) * n // nchunks)
+    ulo = U(lo)
     fin = 0.0
     dm = 0.0
     em = -np.inf
@@ -160,7 +165,7 @@ def kick_chunk(bodies, step, second_kick, dmax, bad, c, Dr, lo, acc):
         w1 = R[i, ROW_W + 1] + dw1
         w2 = R[i, ROW_W + 2] + dw2
         if has_ledger(Dr) and small[i]:
-            a, b, e, q = body_powers(A, Dr, i, i - lo, v0, v1, v2, w0, w1, w2)
+            a, b, e, q = body_powers(A, Dr, i, i - ulo, v0, v1, v2, w0, w1, w2)
             pn += a
             ps += b
             pr += e
