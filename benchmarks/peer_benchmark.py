@@ -404,18 +404,39 @@ def _git(path: str, *args: str) -> str:
     return subprocess.run(["git", "-C", path, *args], check=True, capture_output=True, text=True).stdout.strip()
 
 
+def cpu_model(cpuinfo: str | None = None) -> str | None:
+    """The processor, from /proc/cpuinfo (or the text ``cpuinfo``): its model name with
+    the family and model numbers, which tell generations apart where the name does not
+    (AMD family 23 is Zen 1 and 2, 25 is Zen 3 and 4); None where there is no such file."""
+    if cpuinfo is None:
+        try:
+            with open("/proc/cpuinfo") as fh:
+                cpuinfo = fh.read()
+        except OSError:
+            return None
+    fields: dict[str, str] = {}
+    for line in cpuinfo.splitlines():
+        key, sep, value = line.partition(":")
+        if sep and key.strip() in ("model name", "cpu family", "model"):
+            fields.setdefault(key.strip(), value.strip())
+    if "model name" not in fields:
+        return None
+    return f"{fields['model name']} (family {fields.get('cpu family', '?')}, model {fields.get('model', '?')})"
+
+
 def code_under_test() -> dict:
     """Which granmech ran: its package directory; if that is the ``granmech/`` of a git
     checkout, the checkout's ``git rev-parse HEAD`` and whether it has uncommitted
     changes to tracked files (``git_dirty``, with the paths), ``git_revision`` short
     with ``+dirty``; else (an installed copy in site-packages, whatever repository
     lies above it) None; ``granmech_is_this_checkout``: the package beside these
-    benchmarks; and the numba, numpy and Python versions."""
+    benchmarks; the numba, numpy and Python versions; and the processor
+    (:func:`cpu_model`: rates measured on different processors do not compare)."""
     import granmech
     import numba
     path = os.path.dirname(os.path.abspath(granmech.__file__))
     out = {"granmech_path": path, "numba_version": numba.__version__, "numpy_version": np.__version__,
-           "python_version": platform.python_version(),
+           "python_version": platform.python_version(), "cpu_model": cpu_model(),
            "granmech_is_this_checkout": os.path.samefile(path, os.path.join(HERE, os.pardir, "granmech"))
            if os.path.isdir(os.path.join(HERE, os.pardir, "granmech")) else False}
     none = {"git_head": None, "git_dirty": None, "git_dirty_paths": None, "git_revision": None}
@@ -642,7 +663,8 @@ def main(argv=None) -> int:
     started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     code = code_under_test()
     probe = lammps_deck.binding_probe(a.np_ranks, a.bind)
-    print(f"granmech {code['granmech_path']} (git {code['git_revision']}, numba {code['numba_version']})")
+    print(f"granmech {code['granmech_path']} (git {code['git_revision']}, numba {code['numba_version']}) "
+          f"on {code['cpu_model']}")
     if not code["granmech_is_this_checkout"]:
         print(f"WARNING: the granmech imported is not the checkout beside this script "
               f"({os.path.normpath(os.path.join(HERE, os.pardir))}): pip install -e . there")

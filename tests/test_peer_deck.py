@@ -287,6 +287,15 @@ def test_code_under_test_names_the_checkout():
         assert all(p == p.strip() for p in code["git_dirty_paths"])      # whole paths, relative
 
 
+def test_cpu_model_reads_name_family_and_model():
+    text = ("processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 25\nmodel\t\t: 1\n"
+            "model name\t: AMD EPYC\n\nprocessor\t: 1\ncpu family\t: 25\nmodel\t\t: 1\n"
+            "model name\t: AMD EPYC\n")
+    assert peer_benchmark.cpu_model(text) == "AMD EPYC (family 25, model 1)"
+    assert peer_benchmark.cpu_model("processor\t: 0\n") is None
+    assert "cpu_model" in peer_benchmark.code_under_test()
+
+
 def test_result_json_is_written_atomically(tmp_path):
     """numpy scalars become plain numbers; a result that cannot be written leaves the
     previous file as it was and no temporary file behind."""
