@@ -227,6 +227,29 @@ def test_force_loop_indexes_without_wraparound():
         assert negative_tests < 10, f"{negative_tests} negative-index tests in {fn.__name__}"
 
 
+def test_kick_indexes_without_wraparound():
+    """The kick of a chunk indexes with unsigned integers too: with signed ones
+    (its chunk and range start as arguments, not constants the compiler could
+    fold) it compiles to 13 negative-index compares, with unsigned ones to 3."""
+    import re
+
+    from granmech.engine import verlet
+    from granmech.engine.bundles import N_LEDGER, SecondKick
+
+    @numba.njit(error_model="numpy")
+    def kick_one(bodies, step, second_kick, dmax, bad, c, Dr, lo, acc):
+        verlet.kick_chunk(bodies, step, second_kick, dmax, bad, c, Dr, lo, acc)
+
+    sim = Simulation(_packing(5), MAT, dt=1e-10)
+    bodies, step, _ = sim.bundles()
+    nl, ws = sim.nlist, sim.workspace
+    kick_one(bodies, step._replace(dt=0.0, gz=0.0), SecondKick(True, True, nl.x_ref, nl.lim2),
+             ws.dmax.copy(), ws.bad.copy(), 0, np.zeros((len(bodies.rows), N_LEDGER)), 0, ws.acc.copy())
+    ir = "\n".join(kick_one.inspect_llvm().values())
+    negative_tests = len(re.findall(r"icmp slt i64 %[\w.$\"]+, 0\b", ir))
+    assert negative_tests < 8, f"{negative_tests} negative-index tests in the kick"
+
+
 def test_force_loop_books_the_powers_at_the_full_step_velocities():
     """The force loop books each channel's power at v_{n+1} = v_{n+1/2} + dt/2 F/m
     (+ g) per chunk: after a run (whose last step ends at v_{n+1}), the chunks'

@@ -6,14 +6,16 @@ on all its columns at once, and the results are added to both bodies.  Each of
 the fixed body ranges writes only its own bodies, so the forces are the same
 for any number of threads (ARCHITECTURE.md, "The force loop").
 
-With the energy ledger, each range also books the power of every dissipation
-channel of its bodies once their forces are complete (:func:`_range_powers`):
-the dissipative parts are summed in a scratch array of the range and are
-written out (``bodies.D``) only when asked (``keep``).  In the stepping loop
-each range then makes the second half kick of its bodies
-(:func:`granmech.engine.verlet.kick_chunk`) while their rows are still in
-the cache: the pairs across ranges and those of the large bodies are
-evaluated before the ranges start, so no range reads another's bodies.
+With the energy ledger, each range sums its bodies' dissipative parts in a
+scratch array of its own, written out (``bodies.D``) only when asked
+(``keep``), and books the power of every dissipation channel once their
+forces are complete.  In the stepping loop each range then makes the second
+half kick of its bodies (:func:`granmech.engine.verlet.kick_chunk`), which
+books the powers at the velocities it computes; the pairs across ranges and
+those of the large bodies are evaluated before the ranges start, so no range
+reads another's bodies.  Without the kick
+(:meth:`granmech.engine.Simulation.compute_forces`, the timing of the force
+loop alone) :func:`_range_powers` books them.
 
 Every index into the bodies' arrays and the block buffer is unsigned (``U``):
 numba then leaves out its negative-index wraparound, a compare and a select

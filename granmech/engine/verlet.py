@@ -51,9 +51,9 @@ def _wrap_axis(x, image, i, k, L):
 
 @njit(cache=True, inline="always")
 def drift_at(x, dt, v0, v1, v2, lx, ly, image, x_ref, small, i):
-    """:func:`_drift` with body i's velocity given as values [m/s] (the kick
-    pass keeps it in registers: the compiler cannot know that x and v do not
-    overlap and would reload it after each store)."""
+    """:func:`granmech.engine.kick._drift` with body i's velocity given as values
+    [m/s] (the kick keeps it in registers: the compiler cannot know that x and v
+    do not overlap and would reload it after each store)."""
     x0 = x[i, 0] + dt * v0
     x1 = x[i, 1] + dt * v1
     x2 = x[i, 2] + dt * v2
