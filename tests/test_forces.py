@@ -218,7 +218,7 @@ def test_force_loop_indexes_without_wraparound():
     bj = np.empty(forces.BLK, np.uint32)
     A, D = bodies.A.copy(), bodies.D.copy()
     own(bodies.rows, lists.own_i, lists.own_j, 1, step.lx, step.ly, sim.params, A, D, buf, bi, bj)
-    XR = np.zeros(forces.NRES * len(lists.cross_i))
+    XR = np.zeros(forces.NREC * len(lists.cross_i))
     hit = np.zeros(len(lists.cross_i), np.uint64)
     cross(bodies.rows, lists, 1, step.lx, step.ly, sim.params, A, D, buf, bi, XR, hit)
     for fn in (own, cross):

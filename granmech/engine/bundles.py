@@ -10,8 +10,10 @@ ROW_X, ROW_V, ROW_W, ROW_S, ROW_WIDTH = 0, 3, 6, 9, 12
 
 #: columns of a body's row of the accumulator A (:attr:`granmech.engine.Simulation.A`)
 #: that the force loop adds into: force [A_F, A_F+3), torque [A_T, A_T+3) and
-#: contact count A_C; one row of 64 bytes (one cache line) per body
-A_F, A_T, A_C = 0, 3, 6
+#: contact count A_C = A_T + 3 (the pair's results add 4 adjacent columns at
+#: once: the force with the unused column A_F + 3, the torque with the count);
+#: one row of 64 bytes (one cache line) per body
+A_F, A_T, A_C = 0, 4, 7
 N_ACC = 8
 #: dissipative components per body kept for the energy ledger
 #: (:func:`granmech.engine.forces._add_i`)

@@ -27,10 +27,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from ..contact import N_PAIR_RESULTS, pair_interaction, params_in_registers
+from ..contact import pair_interaction, params_in_registers
 from .bundles import A_C, A_F, A_T, N_ACC, N_LEDGER, ROW_S, ROW_V, ROW_W, ROW_X
 from .neighbors import closer_than, minimum_image
 from .prefetch import prefetch_at, prefetch_row
+from .simd import add4, add_sub4, sub4
 from .verlet import U, body_powers, has_ledger, kick_chunk
 
 
@@ -47,22 +48,48 @@ BLK = 64
 #: constants of the unsigned index type U of the force loop (numba freezes
 #: them as uint64 values)
 U0, U1, UBLK = U(0), U(1), U(BLK)
-#: rows of the block buffer: inputs (separation 3, velocities 6, spins 6,
-#: radii 2, inertia shares 4) and the pair's results used by the integrator
-#: (NRES, see _add_i)
+#: rows of the block buffer: the pair's inputs (separation 3, velocities 6,
+#: spins 6, radii 2, inertia shares 4), BLK columns each
 NIN = 21
-NRES = N_PAIR_RESULTS
-NROW = NIN + NRES
-#: the pair's results in the block buffer, rows after the NIN inputs (3 each):
-#: force on i, torques on i and on j, the damping part of the normal force on i,
-#: the sliding force on i, the sliding torques on i and on j, the rolling torque on i
-R_F, R_TI, R_TJ, R_DAMP, R_SLIDE, R_SLIDE_TI, R_SLIDE_TJ, R_ROLL = 0, 3, 6, 9, 12, 15, 18, 21
+#: a pair's results as the bodies' rows take them: NGROUP groups of 4 values,
+#: each added to 4 adjacent columns of a row at once (:mod:`granmech.engine.simd`):
+#: G_F (force on i, 0) into A[:, A_F:A_F+4] (to i, from j: the pad A_F+3 stays 0),
+#: G_TI and G_TJ (torque on i or on j, one contact) into A[:, A_T:A_T+4] of i
+#: or of j, and with the ledger the dissipative parts (:func:`_add_i`) into
+#: D[:, 0:4] (G_D0, to i, from j), D[:, 4:8] (G_D1I to i, G_D1J to j) and
+#: D[:, 8:12] (G_D2I, G_D2J)
+G_F, G_TI, G_TJ, G_D0, G_D1I, G_D1J, G_D2I, G_D2J = range(8)
+NGROUP = 8
+#: values of a pair's results (a record of LR and XR: its groups side by side)
+NREC = 4 * NGROUP
+#: the block buffer: NIN input rows of BLK values, then the results, group by
+#: group, each group the BLK pairs' 4 values side by side (:func:`_res_at`)
+NROW = NIN + NREC
+#: offset of the results in the block buffer, and from one group to the next
+URES, UGROUP = U(NIN * BLK), U(4 * BLK)
 
 
 @njit(cache=True, inline="always")
 def _at(row, k):
-    """Index of column k (unsigned) of row ``row`` of the block buffer."""
+    """Index of column k (unsigned) of input row ``row`` of the block buffer."""
     return U(row * BLK) + k
+
+
+@njit(cache=True, inline="always")
+def _res_at(k):
+    """Index of the results of the block's pair k (unsigned): its group g
+    begins at _res_at(k) + g UGROUP."""
+    return URES + U(4) * k
+
+
+@njit(cache=True, inline="always")
+def _put(buf, g, k, a, b, c, d):
+    """The 4 values of group g of the block's pair k (k a loop index)."""
+    o = (NIN + 4 * g) * BLK + 4 * k
+    buf[o] = a
+    buf[o + 1] = b
+    buf[o + 2] = c
+    buf[o + 3] = d
 
 
 @njit(cache=True, inline="always")
@@ -120,105 +147,66 @@ def _pair_block(buf, p):
                              buf[12 * BLK + k], buf[13 * BLK + k], buf[14 * BLK + k],
                              buf[15 * BLK + k], buf[16 * BLK + k], buf[17 * BLK + k],
                              buf[18 * BLK + k], buf[19 * BLK + k], buf[20 * BLK + k], q)
-        # one store per result, rows by name (a loop over a tuple would not vectorise)
-        buf[(NIN + R_F + 0) * BLK + k] = r.fx
-        buf[(NIN + R_F + 1) * BLK + k] = r.fy
-        buf[(NIN + R_F + 2) * BLK + k] = r.fz
-        buf[(NIN + R_TI + 0) * BLK + k] = r.tix
-        buf[(NIN + R_TI + 1) * BLK + k] = r.tiy
-        buf[(NIN + R_TI + 2) * BLK + k] = r.tiz
-        buf[(NIN + R_TJ + 0) * BLK + k] = r.tjx
-        buf[(NIN + R_TJ + 1) * BLK + k] = r.tjy
-        buf[(NIN + R_TJ + 2) * BLK + k] = r.tjz
-        buf[(NIN + R_DAMP + 0) * BLK + k] = r.damp_x
-        buf[(NIN + R_DAMP + 1) * BLK + k] = r.damp_y
-        buf[(NIN + R_DAMP + 2) * BLK + k] = r.damp_z
-        buf[(NIN + R_SLIDE + 0) * BLK + k] = r.slide_x
-        buf[(NIN + R_SLIDE + 1) * BLK + k] = r.slide_y
-        buf[(NIN + R_SLIDE + 2) * BLK + k] = r.slide_z
-        buf[(NIN + R_SLIDE_TI + 0) * BLK + k] = r.slide_tix
-        buf[(NIN + R_SLIDE_TI + 1) * BLK + k] = r.slide_tiy
-        buf[(NIN + R_SLIDE_TI + 2) * BLK + k] = r.slide_tiz
-        buf[(NIN + R_SLIDE_TJ + 0) * BLK + k] = r.slide_tjx
-        buf[(NIN + R_SLIDE_TJ + 1) * BLK + k] = r.slide_tjy
-        buf[(NIN + R_SLIDE_TJ + 2) * BLK + k] = r.slide_tjz
-        buf[(NIN + R_ROLL + 0) * BLK + k] = r.roll_x
-        buf[(NIN + R_ROLL + 1) * BLK + k] = r.roll_y
-        buf[(NIN + R_ROLL + 2) * BLK + k] = r.roll_z
+        # one store per result, groups by name (a loop over a tuple would not
+        # vectorise); the compiler interleaves each group's 4 vectors of lanes
+        _put(buf, G_F, k, r.fx, r.fy, r.fz, 0.0)
+        _put(buf, G_TI, k, r.tix, r.tiy, r.tiz, 1.0)
+        _put(buf, G_TJ, k, r.tjx, r.tjy, r.tjz, 1.0)
+        _put(buf, G_D0, k, r.damp_x, r.damp_y, r.damp_z, r.slide_x)
+        _put(buf, G_D1I, k, r.slide_y, r.slide_z, r.slide_tix, r.slide_tiy)
+        _put(buf, G_D1J, k, -r.slide_y, -r.slide_z, r.slide_tjx, r.slide_tjy)
+        _put(buf, G_D2I, k, r.slide_tiz, r.roll_x, r.roll_y, r.roll_z)
+        _put(buf, G_D2J, k, r.slide_tjz, -r.roll_x, -r.roll_y, -r.roll_z)
 
 
 @njit(cache=True, inline="always")
-def _add_i(A, D, i, d, r, o, s):
-    """Add body i's share of a pair's results r[o + m s], m < NRES (the rows R_F,
-    R_TI, ... of the block buffer: o the column, s = BLK) to its row of the
-    accumulator A: force, torque, one contact; and with the ledger to row d of
-    D the dissipative parts: normal damping force [0:3], sliding force [3:6],
-    sliding torque [6:9], rolling torque [9:12].
+def _add_i(A, D, i, d, r, o, gs):
+    """Add body i's share of a pair's results (group g at r[o + g gs], see
+    G_F ...) to its row of the accumulator A: force, torque, one contact; and
+    with the ledger to row d of D the dissipative parts: normal damping force
+    [0:3], sliding force [3:6], sliding torque [6:9], rolling torque [9:12].
     The twisting torque is not stored: the normal force is central, so the
     torque is the sum of the sliding, rolling and twisting torques, and the
     twisting torque of a body is T - D[6:9] - D[9:12] (:func:`body_powers`).
     Without the ledger D has no columns and the dissipative parts are skipped."""
-    A[i, A_C] += 1.0
-    for m in range(3):
-        A[i, A_F + m] += r[o + U(R_F + m) * s]
-        A[i, A_T + m] += r[o + U(R_TI + m) * s]
+    add4(A, i, A_F, r, o + U(G_F) * gs)
+    add4(A, i, A_T, r, o + U(G_TI) * gs)
     if not has_ledger(D):
         return
-    for m in range(3):
-        D[d, m] += r[o + U(R_DAMP + m) * s]
-        D[d, 3 + m] += r[o + U(R_SLIDE + m) * s]
-        D[d, 6 + m] += r[o + U(R_SLIDE_TI + m) * s]
-        D[d, 9 + m] += r[o + U(R_ROLL + m) * s]
+    add4(D, d, 0, r, o + U(G_D0) * gs)
+    add4(D, d, 4, r, o + U(G_D1I) * gs)
+    add4(D, d, 8, r, o + U(G_D2I) * gs)
 
 
 @njit(cache=True, inline="always")
-def _add_j(A, D, j, d, r, o, s):
+def _add_j(A, D, j, d, r, o, gs):
     """Add the partner j's share of a pair's results (see :func:`_add_i`)."""
-    A[j, A_C] += 1.0
-    for m in range(3):
-        A[j, A_F + m] -= r[o + U(R_F + m) * s]
-        A[j, A_T + m] += r[o + U(R_TJ + m) * s]
+    sub4(A, j, A_F, r, o + U(G_F) * gs)
+    add4(A, j, A_T, r, o + U(G_TJ) * gs)
     if not has_ledger(D):
         return
-    for m in range(3):
-        D[d, m] -= r[o + U(R_DAMP + m) * s]
-        D[d, 3 + m] -= r[o + U(R_SLIDE + m) * s]
-        D[d, 6 + m] += r[o + U(R_SLIDE_TJ + m) * s]
-        D[d, 9 + m] -= r[o + U(R_ROLL + m) * s]
+    sub4(D, d, 0, r, o + U(G_D0) * gs)
+    add4(D, d, 4, r, o + U(G_D1J) * gs)
+    add4(D, d, 8, r, o + U(G_D2J) * gs)
 
 
 @njit(cache=True, inline="always")
-def _add_both(A, D, i, j, lo, r, o, s):
+def _add_both(A, D, i, j, lo, r, o, gs):
     """Add both shares of a pair's results (as :func:`_add_i` to i and
-    :func:`_add_j` to j, D holding the bodies from lo on), each result read
-    once: the compiler cannot know that the stores into A and D leave r
-    unchanged, and would read the shared ones again for j."""
-    f = (r[o + U(R_F) * s], r[o + U(R_F + 1) * s], r[o + U(R_F + 2) * s])
-    ti = (r[o + U(R_TI) * s], r[o + U(R_TI + 1) * s], r[o + U(R_TI + 2) * s])
-    tj = (r[o + U(R_TJ) * s], r[o + U(R_TJ + 1) * s], r[o + U(R_TJ + 2) * s])
-    A[i, A_C] += 1.0
-    A[j, A_C] += 1.0
-    for m in range(3):
-        A[i, A_F + m] += f[m]
-        A[i, A_T + m] += ti[m]
-        A[j, A_F + m] -= f[m]
-        A[j, A_T + m] += tj[m]
+    :func:`_add_j` to j, D holding the bodies from lo on), the groups that
+    both take read once."""
+    add_sub4(A, i, j, A_F, r, o + U(G_F) * gs)
+    add4(A, i, A_T, r, o + U(G_TI) * gs)
+    add4(A, j, A_T, r, o + U(G_TJ) * gs)
     if not has_ledger(D):
         return
     di = i - lo
     dj = j - lo
-    for m in range(3):
-        damp = r[o + U(R_DAMP + m) * s]
-        slide = r[o + U(R_SLIDE + m) * s]
-        roll = r[o + U(R_ROLL + m) * s]
-        D[di, m] += damp
-        D[di, 3 + m] += slide
-        D[di, 6 + m] += r[o + U(R_SLIDE_TI + m) * s]
-        D[di, 9 + m] += roll
-        D[dj, m] -= damp
-        D[dj, 3 + m] -= slide
-        D[dj, 6 + m] += r[o + U(R_SLIDE_TJ + m) * s]
-        D[dj, 9 + m] -= roll
+    add_sub4(D, di, dj, 0, r, o + U(G_D0) * gs)
+    add4(D, di, 4, r, o + U(G_D1I) * gs)
+    add4(D, dj, 4, r, o + U(G_D1J) * gs)
+    add4(D, di, 8, r, o + U(G_D2I) * gs)
+    add4(D, dj, 8, r, o + U(G_D2J) * gs)
 
 
 @njit(cache=True, inline="always")
@@ -226,9 +214,8 @@ def _flush(buf, bi, bj, nb, p, A, D, lo):
     """Evaluate the block and add its first nb pairs (bi[k], bj[k]) to both
     bodies (D: the dissipative parts of the bodies from lo on)."""
     _pair_block(buf, p)
-    res = buf[NIN * BLK:]
     for k in range(nb):
-        _add_both(A, D, U(bi[k]), U(bj[k]), lo, res, k, UBLK)
+        _add_both(A, D, U(bi[k]), U(bj[k]), lo, buf, _res_at(k), UGROUP)
 
 
 #: pairs ahead whose partner rows the force loop asks the cache for (:func:`_prefetch_body`)
@@ -346,13 +333,14 @@ def _range_powers(R, A, D, inv_m, inv_I, small, h, gz, lo, c, nranges, acc):
 
 @njit(cache=True, inline="always")
 def _store_block(buf, bq, nb, p, LR):
-    """Evaluate the block and store the results of its first nb pairs in the
-    rows bq[k] of LR (NRES values per pair, flat: a pair's results side by side)."""
+    """Evaluate the block and store the results of its first nb pairs as the
+    records bq[k] of LR (NREC values per pair, its groups side by side)."""
     _pair_block(buf, p)
     for k in range(nb):
-        o = U(bq[k]) * U(NRES)
-        for m in range(NRES):
-            LR[o + U(m)] = buf[_at(NIN + m, U(k))]
+        o = U(bq[k]) * U(NREC)
+        for g in range(NGROUP):
+            for m in range(4):
+                LR[o + U(4 * g + m)] = buf[_res_at(U(k)) + U(g) * UGROUP + U(m)]
 
 
 @njit(cache=True, inline="always")
@@ -415,12 +403,12 @@ def _cross_shares(A, D, lists, XR, xhit, c, lo):
     for q in range(U(istart[c]), U(istart[c + 1])):
         if xhit[q]:
             i = U(ci[q])
-            _add_i(A, D, i, i - lo, XR, q * U(NRES), U1)
+            _add_i(A, D, i, i - lo, XR, q * U(NREC), U(4))
     for q in range(U(jstart[c]), U(jstart[c + 1])):
         k = U(by_j[q])
         if xhit[k]:
             j = U(cj[k])
-            _add_j(A, D, j, j - lo, XR, k * U(NRES), U1)
+            _add_j(A, D, j, j - lo, XR, k * U(NREC), U(4))
 
 
 @njit(cache=True, inline="always")
@@ -432,7 +420,7 @@ def _large_partners_in_range(A, D, large, small, LR, hit, lo, hi):
     for q in range(U0, U(index.shape[0])):
         j = U(index[q])
         if hit[q] and j >= U(lo) and j < U(hi) and small[j]:
-            _add_j(A, D, j, j - U(lo), LR, q * U(NRES), U1)
+            _add_j(A, D, j, j - U(lo), LR, q * U(NREC), U(4))
 
 
 @njit(cache=True, inline="always")
@@ -454,11 +442,11 @@ def _large_shares(large, small, LR, hit, AL, DL):
         for q in range(U(start[b]), U(start[b + 1])):
             if not hit[q]:
                 continue
-            _add_i(AL, DL, U(b), U(b), LR, q * U(NRES), U1)
+            _add_i(AL, DL, U(b), U(b), LR, q * U(NREC), U(4))
             j = U(index[q])
             if not small[j]:
                 s = U(_slot(ids, j))
-                _add_j(AL, DL, s, s, LR, q * U(NRES), U1)
+                _add_j(AL, DL, s, s, LR, q * U(NREC), U(4))
 
 
 @njit(cache=True, inline="always")
@@ -600,7 +588,7 @@ def compute_forces(bodies, step, p, lists, large, ws, keep, second_kick):
     R = bodies.rows
     nq = large.index.shape[0]
     nl = large.ids.shape[0]
-    LR = np.empty(NRES * nq)
+    LR = np.empty(NREC * nq)
     hit = np.zeros(nq, np.uint64)
     AL = np.zeros((nl, N_ACC))
     DL = np.zeros((nl, bodies.D.shape[1]))
@@ -610,7 +598,7 @@ def compute_forces(bodies, step, p, lists, large, ws, keep, second_kick):
         _large_results(R, large, step.lx, step.ly, p, LR, hit, buf, bq)
         _large_shares(large, bodies.small, LR, hit, AL, DL)
     ncross = lists.cross_i_start[-1]
-    XR = np.empty(NRES * ncross)
+    XR = np.empty(NREC * ncross)
     xhit = np.zeros(ncross, np.uint64)
     _cross_results(R, lists, step.lx, step.ly, p, XR, xhit)
     _ranges(bodies, step, p, lists, large, LR, hit, XR, xhit, AL, DL, ws, keep, second_kick)
