@@ -31,7 +31,7 @@ from ..contact import pair_interaction, params_in_registers
 from .bundles import A_C, A_F, A_T, N_ACC, N_LEDGER, ROW_S, ROW_V, ROW_W, ROW_X
 from .neighbors import closer_than, minimum_image
 from .prefetch import prefetch_at, prefetch_row
-from .simd import add4, add_sub4, sub4
+from .simd import add4, add_sub4, copy4, sub4
 from .verlet import U, body_powers, has_ledger, kick_chunk
 
 
@@ -48,9 +48,14 @@ BLK = 64
 #: constants of the unsigned index type U of the force loop (numba freezes
 #: them as uint64 values)
 U0, U1, UBLK = U(0), U(1), U(BLK)
-#: rows of the block buffer: the pair's inputs (separation 3, velocities 6,
-#: spins 6, radii 2, inertia shares 4), BLK columns each
-NIN = 21
+#: the pair's inputs in the block buffer: NPLAIN rows of BLK values (the
+#: separation x_i - x_j, then Z/I of i and of j), then each body's 8 values
+#: v, omega, radius, Z/m (columns ROW_V to ROW_S + 1 of its row), copied 4 at
+#: a time as the groups I_I0, I_I1 (of i) and I_J0, I_J1 (of j) of 4 values
+#: per pair (:func:`_gather`)
+NPLAIN = 5
+I_I0, I_I1, I_J0, I_J1 = range(4)
+NIN = NPLAIN + 16
 #: a pair's results as the bodies' rows take them: NGROUP groups of 4 values,
 #: each added to 4 adjacent columns of a row at once (:mod:`granmech.engine.simd`):
 #: G_F (force on i, 0) into A[:, A_F:A_F+4] (to i, from j: the pad A_F+3 stays 0),
@@ -62,17 +67,25 @@ G_F, G_TI, G_TJ, G_D0, G_D1I, G_D1J, G_D2I, G_D2J = range(8)
 NGROUP = 8
 #: values of a pair's results (a record of LR and XR: its groups side by side)
 NREC = 4 * NGROUP
-#: the block buffer: NIN input rows of BLK values, then the results, group by
-#: group, each group the BLK pairs' 4 values side by side (:func:`_res_at`)
+#: the block buffer: the inputs, then the results; a group holds the BLK
+#: pairs' 4 values side by side (:func:`_in_at`, :func:`_res_at`)
 NROW = NIN + NREC
-#: offset of the results in the block buffer, and from one group to the next
-URES, UGROUP = U(NIN * BLK), U(4 * BLK)
+#: offsets of the input groups and of the results in the block buffer, and
+#: from one group to the next
+UIN, URES, UGROUP = U(NPLAIN * BLK), U(NIN * BLK), U(4 * BLK)
 
 
 @njit(cache=True, inline="always")
 def _at(row, k):
     """Index of column k (unsigned) of input row ``row`` of the block buffer."""
     return U(row * BLK) + k
+
+
+@njit(cache=True, inline="always")
+def _in_at(k):
+    """Index of the input groups of the block's pair k (unsigned): group g
+    begins at _in_at(k) + g UGROUP."""
+    return UIN + U(4) * k
 
 
 @njit(cache=True, inline="always")
@@ -107,17 +120,13 @@ def _gather(buf, k, R, i, j, lx, ly):
     buf[_at(0, k)] = dx
     buf[_at(1, k)] = dy
     buf[_at(2, k)] = dz
-    for m in range(3):
-        buf[_at(3 + m, k)] = R[i, ROW_V + m]
-        buf[_at(6 + m, k)] = R[j, ROW_V + m]
-        buf[_at(9 + m, k)] = R[i, ROW_W + m]
-        buf[_at(12 + m, k)] = R[j, ROW_W + m]
-    buf[_at(15, k)] = ri
-    buf[_at(16, k)] = rj
-    buf[_at(17, k)] = R[i, ROW_S + 1]
-    buf[_at(18, k)] = R[i, ROW_S + 2]
-    buf[_at(19, k)] = R[j, ROW_S + 1]
-    buf[_at(20, k)] = R[j, ROW_S + 2]
+    buf[_at(3, k)] = R[i, ROW_S + 2]
+    buf[_at(4, k)] = R[j, ROW_S + 2]
+    o = _in_at(k)
+    copy4(buf, o + U(I_I0) * UGROUP, R, i, ROW_V)
+    copy4(buf, o + U(I_I1) * UGROUP, R, i, ROW_V + 4)
+    copy4(buf, o + U(I_J0) * UGROUP, R, j, ROW_V)
+    copy4(buf, o + U(I_J1) * UGROUP, R, j, ROW_V + 4)
     rs = ri + rj
     return U1 if dx * dx + dy * dy + dz * dz < rs * rs else U0
 
@@ -140,13 +149,15 @@ def _pair_block(buf, p):
     """
     q = params_in_registers(p)
     for k in range(BLK):
+        a = NPLAIN * BLK + 4 * (I_I0 * BLK + k)    # v_i, omega_i x
+        b = NPLAIN * BLK + 4 * (I_I1 * BLK + k)    # omega_i y z, R_i, Z/m_i
+        c = NPLAIN * BLK + 4 * (I_J0 * BLK + k)
+        d = NPLAIN * BLK + 4 * (I_J1 * BLK + k)
         r = pair_interaction(buf[0 * BLK + k], buf[1 * BLK + k], buf[2 * BLK + k],
-                             buf[3 * BLK + k], buf[4 * BLK + k], buf[5 * BLK + k],
-                             buf[6 * BLK + k], buf[7 * BLK + k], buf[8 * BLK + k],
-                             buf[9 * BLK + k], buf[10 * BLK + k], buf[11 * BLK + k],
-                             buf[12 * BLK + k], buf[13 * BLK + k], buf[14 * BLK + k],
-                             buf[15 * BLK + k], buf[16 * BLK + k], buf[17 * BLK + k],
-                             buf[18 * BLK + k], buf[19 * BLK + k], buf[20 * BLK + k], q)
+                             buf[a], buf[a + 1], buf[a + 2], buf[c], buf[c + 1], buf[c + 2],
+                             buf[a + 3], buf[b], buf[b + 1], buf[c + 3], buf[d], buf[d + 1],
+                             buf[b + 2], buf[d + 2], buf[b + 3], buf[3 * BLK + k],
+                             buf[d + 3], buf[4 * BLK + k], q)
         # one store per result, groups by name (a loop over a tuple would not
         # vectorise); the compiler interleaves each group's 4 vectors of lanes
         _put(buf, G_F, k, r.fx, r.fy, r.fz, 0.0)

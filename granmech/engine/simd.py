@@ -7,6 +7,8 @@ numba, slowed the engine as a whole).  :func:`add4`, :func:`sub4` and
 :func:`add_sub4` add four adjacent values as one ``<4 x double>`` load, add
 and store.  Each of the four sums is the same IEEE operation on the same
 operands as a scalar add, so results are the same bit for bit.
+:func:`copy4` copies four adjacent values of a body's row (the pair's
+inputs) the same way.
 """
 
 from __future__ import annotations
@@ -89,3 +91,19 @@ def add_sub4(typingctx, dst, i, j, k, src, o):
         return context.get_dummy_value()
 
     return types.void(dst, i, j, k, src, o), codegen
+
+
+@intrinsic
+def copy4(typingctx, dst, o, src, i, k):
+    """``dst[o:o+4] = src[i, k:k+4]`` (as :func:`add4`, the roles swapped)."""
+    if not (_is_values(dst) and _is_rows(src) and _integers(o, i, k)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        dty, oty, sty, ity, kty = signature.args
+        pd = _pointer(context, builder, dty, args[0], args[1:2], (oty,))
+        ps = _pointer(context, builder, sty, args[2], args[3:5], (ity, kty))
+        builder.store(builder.load(ps, align=8), pd, align=8)
+        return context.get_dummy_value()
+
+    return types.void(dst, o, src, i, k), codegen
