@@ -3,6 +3,7 @@
 
     python3 benchmarks/ab_interleaved.py --base HEAD            # working tree against HEAD
     python3 benchmarks/ab_interleaved.py --base HEAD~3 --no-ledger --rounds 20
+    python3 benchmarks/ab_interleaved.py --base HEAD --from-run /work/runs/whole7/phase_15us.h5
 
 This machine's speed drifts by 30-50 % within minutes (other tenants), so two
 invocations of ``granmech bench`` cannot resolve a change below ~5 %.  Here
@@ -43,6 +44,17 @@ def _export(rev: str, into: Path, name: str) -> None:
     (into / "granmech").rename(into / name)
 
 
+def _restored(name: str, path: str, ledger: bool):
+    """Package ``name``'s Simulation continuing the checkpoint of the run file at ``path``."""
+    import json
+    runs = importlib.import_module(name + ".io.runs")
+    config = importlib.import_module(name + ".config")
+    impact = importlib.import_module(name + ".impact")
+    rec = runs.read_run(path, finished=True)
+    cfg = config.ImpactConfig.from_dict(json.loads(rec.config_json))
+    return impact.restore_simulation(rec.checkpoint, rec.material, cfg, float(rec.dt), ledger=ledger)
+
+
 def _quart(r: np.ndarray) -> str:
     return f"median {np.median(r):.3f} (quartiles {np.percentile(r, 25):.3f}-{np.percentile(r, 75):.3f})"
 
@@ -54,6 +66,9 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=16)
     ap.add_argument("--steps", type=int, default=300, help="steps per round and version")
     ap.add_argument("--no-ledger", action="store_true", help="both without the energy ledger")
+    ap.add_argument("--from-run", metavar="FILE.h5",
+                    help="an impact run file: both continue its checkpoint (as peer_benchmark.py "
+                         "--from-run) instead of building the bench state")
     a = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT))
     with tempfile.TemporaryDirectory(prefix="granmech-ab-") as tmp:
@@ -66,9 +81,12 @@ def main(argv=None) -> int:
                 integ = importlib.import_module(name + ".engine")
             except ImportError:
                 integ = importlib.import_module(name + ".integrator")
-            mat = importlib.import_module(name + ".material").Material()
-            state, _ = bench.bench_state(mat, phi=0.267, n=a.n)
-            sim = integ.Simulation(state, mat, ledger=not a.no_ledger)
+            if a.from_run:
+                sim = _restored(name, a.from_run, not a.no_ledger)
+            else:
+                mat = importlib.import_module(name + ".material").Material()
+                state, _ = bench.bench_state(mat, phi=0.267, n=a.n)
+                sim = integ.Simulation(state, mat, ledger=not a.no_ledger)
             sim.run(200)                                   # compile and warm up
             sims[name], kt[name] = sim, bench.kernel_times
         run = {k: [] for k in sims}
