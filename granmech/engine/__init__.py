@@ -4,6 +4,7 @@ custom experiments: docs/engine.md).
 
 ==========================  ================================================
 :mod:`.bundles`             the named bundles the compiled kernels take
+:mod:`.simd`                four adjacent values of a row added at once (vector intrinsics)
 :mod:`.neighbors`           cell grid, half Verlet lists in body ranges, per-body skins
 :mod:`.verlet`              kick and drift of a chunk, booked power per channel
 :mod:`.forces`              the force loop (pair law in SIMD lanes), each range's kick
