@@ -47,11 +47,6 @@ PairResult = namedtuple("PairResult", [
     "damp_x", "damp_y", "damp_z", "slide_x", "slide_y", "slide_z",
     "slide_tix", "slide_tiy", "slide_tiz", "slide_tjx", "slide_tjy", "slide_tjz",
     "roll_x", "roll_y", "roll_z", "twist_x", "twist_y", "twist_z"])
-#: outputs of :func:`pair_interaction` that the integrator adds to the bodies:
-#: force, two torques, and 15 of the 18 dissipative parts (the twisting torque
-#: is what remains of the torque once sliding and rolling are taken off, so the
-#: integrator does not store it)
-N_PAIR_RESULTS = 24
 
 
 @njit(cache=True, inline="always")

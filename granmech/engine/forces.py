@@ -2,7 +2,8 @@
 
 Pairs are gathered into a block buffer whose column advances only when the pair
 overlaps (no branch); a full block runs :func:`granmech.contact.pair_interaction`
-on all its columns at once, and the results are added to both bodies.  Each of
+on all its columns at once, and the results are added to both bodies, four
+adjacent values of a row at a time (:mod:`granmech.engine.simd`).  Each of
 the fixed body ranges writes only its own bodies, so the forces are the same
 for any number of threads (ARCHITECTURE.md, "The force loop").
 
@@ -73,6 +74,8 @@ NROW = NIN + NREC
 #: offsets of the input groups and of the results in the block buffer, and
 #: from one group to the next
 UIN, URES, UGROUP = U(NPLAIN * BLK), U(NIN * BLK), U(4 * BLK)
+# the groups rely on these columns being adjacent
+assert A_C == A_T + 3 and A_F + 3 < A_T and ROW_W == ROW_V + 3 and ROW_S == ROW_W + 3
 
 
 @njit(cache=True, inline="always")
@@ -107,8 +110,9 @@ def _put(buf, g, k, a, b, c, d):
 
 @njit(cache=True, inline="always")
 def _gather(buf, k, R, i, j, lx, ly):
-    """Inputs of pair (i, j) into column k of the block buffer (all three
-    unsigned); 1 if the two bodies overlap, else 0.  R is the bodies' rows
+    """Inputs of pair (i, j) into column k of the block buffer's input rows
+    and pair k of its input groups (all three unsigned); 1 if the two bodies
+    overlap, else 0.  R is the bodies' rows
     (:attr:`granmech.engine.Simulation.rows`: x, v, omega and S, the radius [m]
     and the inertia shares Z/m [1/kg], Z/I [1/(kg m^2)] of the friction
     update; columns ROW_X ... in :mod:`granmech.engine.bundles`)."""
