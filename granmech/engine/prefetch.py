@@ -14,6 +14,8 @@ from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
+from .simd import item_pointer
+
 
 @intrinsic
 def prefetch_at(typingctx, arr, i, k):
@@ -24,14 +26,7 @@ def prefetch_at(typingctx, arr, i, k):
 
     def codegen(context, builder, signature, args):
         aryty, ity, kty = signature.args
-        ary = context.make_array(aryty)(context, builder, args[0])
-        row = context.cast(builder, args[1], ity, types.intp)
-        col = context.cast(builder, args[2], kty, types.intp)
-        ptr = cgutils.get_item_pointer2(context, builder, data=ary.data,
-                                        shape=cgutils.unpack_tuple(builder, ary.shape),
-                                        strides=cgutils.unpack_tuple(builder, ary.strides),
-                                        layout=aryty.layout, inds=[row, col], wraparound=False,
-                                        boundscheck=False)
+        ptr = item_pointer(context, builder, aryty, args[0], args[1:3], (ity, kty))
         i8p = ir.IntType(8).as_pointer()
         i32 = ir.IntType(32)
         fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]),

@@ -33,15 +33,20 @@ def _integers(*ts):
     return all(isinstance(t, types.Integer) for t in ts)
 
 
-def _pointer(context, builder, aryty, ary, inds, indtys):
-    """``<4 x double>*`` at ary[inds] (no wraparound, no bounds check)."""
+def item_pointer(context, builder, aryty, ary, inds, indtys):
+    """Pointer to ary[inds] in an intrinsic's code (indices of types indtys; no
+    wraparound, no bounds check)."""
     a = context.make_array(aryty)(context, builder, ary)
     inds = [context.cast(builder, v, t, types.intp) for v, t in zip(inds, indtys)]
-    p = cgutils.get_item_pointer2(context, builder, data=a.data,
-                                  shape=cgutils.unpack_tuple(builder, a.shape),
-                                  strides=cgutils.unpack_tuple(builder, a.strides),
-                                  layout=aryty.layout, inds=inds, wraparound=False, boundscheck=False)
-    return builder.bitcast(p, _V4.as_pointer())
+    return cgutils.get_item_pointer2(context, builder, data=a.data,
+                                     shape=cgutils.unpack_tuple(builder, a.shape),
+                                     strides=cgutils.unpack_tuple(builder, a.strides),
+                                     layout=aryty.layout, inds=inds, wraparound=False, boundscheck=False)
+
+
+def _pointer(context, builder, aryty, ary, inds, indtys):
+    """``<4 x double>*`` at ary[inds] (:func:`item_pointer`)."""
+    return builder.bitcast(item_pointer(context, builder, aryty, ary, inds, indtys), _V4.as_pointer())
 
 
 def _update(builder, ptr, s, op):
