@@ -127,6 +127,37 @@ def test_force_loop_thread_count_independent():
     assert np.array_equal(a.F, b.F) and np.array_equal(a.T, b.T) and np.array_equal(a.D, b.D)
 
 
+def test_force_ranges_grow_with_the_body_count():
+    """At least FORCE_CHUNKS ranges, none of more than RANGE_BODIES bodies."""
+    from granmech.engine import FORCE_CHUNKS, RANGE_BODIES, force_ranges
+    assert force_ranges(1) == force_ranges(FORCE_CHUNKS * RANGE_BODIES) == FORCE_CHUNKS
+    assert force_ranges(FORCE_CHUNKS * RANGE_BODIES + 1) == FORCE_CHUNKS + 1
+    assert force_ranges(1_000_000) == 245
+
+
+def test_many_small_ranges_sum_the_same_forces(monkeypatch):
+    """A packing cut into ranges of 12 bodies (many pairs across ranges) gives
+    the pairwise sums to round-off, with 1 and 2 threads bit for bit alike."""
+    import granmech.engine.simulation as simulation
+    c = Simulation(_packing(3), MAT)
+    monkeypatch.setattr(simulation, "RANGE_BODIES", 12)
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        a = Simulation(_packing(3), MAT)
+        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        b = Simulation(_packing(3), MAT)
+    finally:
+        numba.set_num_threads(before)
+    assert a.nlist.nchunks == -(-a.state.n // 12) > 64
+    assert a.workspace.acc.shape[0] == 4 * a.nlist.nchunks
+    assert c.nlist.nchunks == 16 and a.nlist.n_cross > 1.5 * c.nlist.n_cross
+    assert np.array_equal(a.F, b.F) and np.array_equal(a.T, b.T) and np.array_equal(a.D, b.D)
+    F, T, D, _, _ = _reference(a.state, a.params)
+    for got, want in ((a.F, F), (a.T, T), (a.D, D[:, :12])):
+        assert np.abs(got - want).max() <= 1e-12 * np.abs(want).max()
+
+
 def test_kernel_timing_leaves_the_run_unchanged():
     """bench.kernel_times runs the kernels on a live simulation: afterwards the
     run continues exactly as one that was never timed."""
@@ -256,10 +287,8 @@ def test_force_loop_books_the_powers_at_the_full_step_velocities():
     sums equal -sum D . v over all bodies, the large one included, recomputed
     here from the dissipative parts the last step kept (an error in the kept
     rows or in the booking would show)."""
-    from granmech.engine import FORCE_CHUNKS
-    from granmech.engine.kick import NCHUNKS
-    assert NCHUNKS % FORCE_CHUNKS == 0           # every force range holds whole chunks
     sim = Simulation(_packing(6), MAT)
+    assert sim.workspace.acc.shape[0] % sim.nlist.nchunks == 0     # every force range holds whole chunks
     assert len(sim.nlist.large_ids) == 1
     sim.run(40)
     v, w, D, T = sim.state.v, sim.state.omega, sim.D, sim.T

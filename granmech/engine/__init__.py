@@ -15,8 +15,9 @@ custom experiments: docs/engine.md).
 """
 
 from .neighbors import NeighborList
-from .simulation import (CHANNELS, FORCE_CHUNKS, LIST_LEAD, QUIET_SKIN_R, SKIN_R, SORT_EVERY, Simulation,
-                         SimulationError)
+from .simulation import (CHANNELS, FORCE_CHUNKS, LIST_LEAD, QUIET_SKIN_R, RANGE_BODIES, SKIN_R, SORT_EVERY,
+                         Simulation, SimulationError, force_ranges)
 
-__all__ = ["NeighborList", "Simulation", "SimulationError", "CHANNELS", "FORCE_CHUNKS", "LIST_LEAD",
+__all__ = ["NeighborList", "Simulation", "SimulationError", "CHANNELS", "FORCE_CHUNKS", "RANGE_BODIES",
+           "force_ranges", "LIST_LEAD",
            "QUIET_SKIN_R", "SKIN_R", "SORT_EVERY"]

@@ -27,9 +27,6 @@ from .forces import compute_forces
 from .neighbors import minimum_image
 from .verlet import body_powers, drift_at, kick_chunk
 
-#: number of work chunks of the parallel kick/drift loops
-NCHUNKS = 64
-
 # status codes of advance()
 DONE, REBUILD, REBUILD_LARGE, NONFINITE = 0, 1, 2, 3
 

@@ -20,7 +20,7 @@ from .energy import contact_counts, potential_energy
 from .bundles import (A_C, A_F, A_T, N_ACC, N_LEDGER, ROW_S, ROW_V, ROW_W, ROW_WIDTH, ROW_X, Bodies,
                       LargeLists, SecondKick, Step, Workspace)
 from .forces import compute_forces
-from .kick import DONE, NCHUNKS, NONFINITE, REBUILD, REBUILD_LARGE, advance, force_kick, half_interval_powers
+from .kick import DONE, NONFINITE, REBUILD, REBUILD_LARGE, advance, force_kick, half_interval_powers
 from .neighbors import NeighborList
 
 #: reorder the bodies in cell order at every SORT_EVERY-th list build
@@ -32,9 +32,21 @@ QUIET_SKIN_R = 0.02
 #: each list build places the moving grains up to LIST_LEAD x their half skin
 #: ahead on their paths (:class:`~granmech.engine.neighbors.NeighborList`)
 LIST_LEAD = 0.75
-#: number of body ranges of the force loop (fixed, so that results do not depend
-#: on the number of threads; more ranges = more cross-range pairs)
+#: body ranges of the force loop: at least FORCE_CHUNKS, and none of more than
+#: RANGE_BODIES bodies, so that a range's rows, accumulator and ledger scratch
+#: stay in a core's cache from its forces to its kick (:func:`force_ranges`);
+#: fewer ranges, fewer pairs across ranges
 FORCE_CHUNKS = 16
+RANGE_BODIES = 4096
+#: chunks of the kick per force range (each range kicks its own chunks)
+KICK_CHUNKS_PER_RANGE = 4
+
+
+def force_ranges(n: int) -> int:
+    """The number of body ranges of the force loop for n bodies:
+    max(FORCE_CHUNKS, ceil(n / RANGE_BODIES)).  It depends on n alone, so
+    results do not depend on the number of threads."""
+    return max(FORCE_CHUNKS, -(-int(n) // RANGE_BODIES))
 
 
 class SimulationError(RuntimeError):
@@ -132,7 +144,7 @@ class Simulation:
             self.inv_m[held] = 0.0
             self.inv_I[held] = 0.0
         self.nlist = NeighborList(state.radius, state.box, self.skin, self.skin_large,
-                                  nchunks=FORCE_CHUNKS, quiet_skin=self.quiet_skin,
+                                  nchunks=force_ranges(state.n), quiet_skin=self.quiet_skin,
                                   lead=LIST_LEAD)
         self.work = np.zeros(N_CHANNELS)
         self.ledger = bool(ledger)
@@ -149,8 +161,9 @@ class Simulation:
         self.seconds = {"stepping": 0.0, "lists": 0.0}
         #: what the kernels accumulate: the work per channel (self.work), per-chunk
         #: powers, displacement maxima and non-finite flags
-        self.workspace = Workspace(self.work, np.zeros((NCHUNKS, N_CHANNELS)), np.zeros((NCHUNKS, 2)),
-                                   np.zeros(NCHUNKS, np.int64))
+        chunks = KICK_CHUNKS_PER_RANGE * self.nlist.nchunks
+        self.workspace = Workspace(self.work, np.zeros((chunks, N_CHANNELS)), np.zeros((chunks, 2)),
+                                   np.zeros(chunks, np.int64))
         self._d_small_at_large_build = 0.0
         self.e0 = None
         if _initialise:
