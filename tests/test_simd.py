@@ -99,3 +99,6 @@ def test_a_pairs_scatter_is_vector_adds():
     assert np.array_equal(A[1, 0:4], r[g:g + 4]) and np.array_equal(A[2, 0:4], -r[g:g + 4])
     assert np.array_equal(A[1, 4:8], r[g + forces.G_TI * k:g + forces.G_TI * k + 4])
     assert np.array_equal(D[2, 8:12], r[g + forces.G_D2J * k:g + forces.G_D2J * k + 4])
+    for grp, col in ((forces.G_D0, 0), (forces.G_D1, 4)):   # the groups both bodies take, negated for j
+        share = r[g + grp * k:g + grp * k + 4]
+        assert np.array_equal(D[1, col:col + 4], share) and np.array_equal(D[2, col:col + 4], -share)

@@ -18,6 +18,15 @@ N_ACC = 8
 #: dissipative components per body kept for the energy ledger
 #: (:func:`granmech.engine.forces._add_i`)
 N_LEDGER = 12
+#: their columns in a body's row of :attr:`granmech.engine.Simulation.D` (and
+#: of the run files' checkpoints): normal damping force [N], sliding force [N],
+#: sliding torque, rolling torque [N m], three each
+D_DAMP, D_SLIDE, D_STORQUE, D_ROLL = 0, 3, 6, 9
+#: their columns in the force loop's sums (each range's scratch, the large
+#: bodies' sums): the rolling torque before the sliding torque, so that two of
+#: a pair's three groups of four are its two bodies' shares negated
+#: (:data:`granmech.engine.forces.G_D0`)
+S_DAMP, S_SLIDE, S_ROLL, S_STORQUE = 0, 3, 6, 9
 
 #: every per-body array of a step (SI): positions, velocities, angular velocities,
 #: the accumulator A of the force loop (per body: force, torque, contact count;

@@ -29,7 +29,8 @@ import numpy as np
 from numba import njit, prange
 
 from ..contact import pair_interaction, params_in_registers
-from .bundles import A_C, A_F, A_T, N_ACC, N_LEDGER, ROW_S, ROW_V, ROW_W, ROW_X
+from .bundles import (A_C, A_F, A_T, D_DAMP, D_ROLL, D_SLIDE, D_STORQUE, N_ACC, ROW_S, ROW_V,
+                      ROW_W, ROW_X, S_DAMP, S_ROLL, S_SLIDE, S_STORQUE)
 from .neighbors import closer_than, minimum_image
 from .prefetch import prefetch_at, prefetch_row
 from .simd import add4, add_sub4, copy4, sub4
@@ -61,11 +62,13 @@ NIN = NPLAIN + 16
 #: each added to 4 adjacent columns of a row at once (:mod:`granmech.engine.simd`):
 #: G_F (force on i, 0) into A[:, A_F:A_F+4] (to i, from j: the pad A_F+3 stays 0),
 #: G_TI and G_TJ (torque on i or on j, one contact) into A[:, A_T:A_T+4] of i
-#: or of j, and with the ledger the dissipative parts (:func:`_add_i`) into
-#: D[:, 0:4] (G_D0, to i, from j), D[:, 4:8] (G_D1I to i, G_D1J to j) and
-#: D[:, 8:12] (G_D2I, G_D2J)
-G_F, G_TI, G_TJ, G_D0, G_D1I, G_D1J, G_D2I, G_D2J = range(8)
-NGROUP = 8
+#: or of j, and with the ledger the dissipative parts (:func:`_add_i`, in the
+#: force loop's order S_DAMP ...) into D[:, 0:4] (G_D0: damping force, sliding
+#: force x) and D[:, 4:8] (G_D1: sliding force y, z, rolling torque x, y), both
+#: to i and from j, and D[:, 8:12] (rolling torque z, sliding torque: G_D2I
+#: of i, G_D2J of j)
+G_F, G_TI, G_TJ, G_D0, G_D1, G_D2I, G_D2J = range(7)
+NGROUP = 7
 #: values of a pair's results (a record of LR and XR: its groups side by side)
 NREC = 4 * NGROUP
 #: the block buffer: the inputs, then the results; a group holds the BLK
@@ -76,6 +79,7 @@ NROW = NIN + NREC
 UIN, URES, UGROUP = U(NPLAIN * BLK), U(NIN * BLK), U(4 * BLK)
 # the groups rely on these columns being adjacent
 assert A_C == A_T + 3 and A_F + 3 < A_T and ROW_W == ROW_V + 3 and ROW_S == ROW_W + 3
+assert (S_DAMP, S_SLIDE, S_ROLL, S_STORQUE) == (0, 3, 6, 9)
 
 
 @njit(cache=True, inline="always")
@@ -168,28 +172,28 @@ def _pair_block(buf, p):
         _put(buf, G_TI, k, r.tix, r.tiy, r.tiz, 1.0)
         _put(buf, G_TJ, k, r.tjx, r.tjy, r.tjz, 1.0)
         _put(buf, G_D0, k, r.damp_x, r.damp_y, r.damp_z, r.slide_x)
-        _put(buf, G_D1I, k, r.slide_y, r.slide_z, r.slide_tix, r.slide_tiy)
-        _put(buf, G_D1J, k, -r.slide_y, -r.slide_z, r.slide_tjx, r.slide_tjy)
-        _put(buf, G_D2I, k, r.slide_tiz, r.roll_x, r.roll_y, r.roll_z)
-        _put(buf, G_D2J, k, r.slide_tjz, -r.roll_x, -r.roll_y, -r.roll_z)
+        _put(buf, G_D1, k, r.slide_y, r.slide_z, r.roll_x, r.roll_y)
+        _put(buf, G_D2I, k, r.roll_z, r.slide_tix, r.slide_tiy, r.slide_tiz)
+        _put(buf, G_D2J, k, -r.roll_z, r.slide_tjx, r.slide_tjy, r.slide_tjz)
 
 
 @njit(cache=True, inline="always")
 def _add_i(A, D, i, d, r, o, gs):
     """Add body i's share of a pair's results (group g at r[o + g gs], see
     G_F ...) to its row of the accumulator A: force, torque, one contact; and
-    with the ledger to row d of D the dissipative parts: normal damping force
-    [0:3], sliding force [3:6], sliding torque [6:9], rolling torque [9:12].
+    with the ledger to row d of D the dissipative parts in the force loop's
+    order (:data:`~granmech.engine.bundles.S_DAMP` ...): normal damping force
+    [0:3], sliding force [3:6], rolling torque [6:9], sliding torque [9:12].
     The twisting torque is not stored: the normal force is central, so the
     torque is the sum of the sliding, rolling and twisting torques, and the
-    twisting torque of a body is T - D[6:9] - D[9:12] (:func:`body_powers`).
+    twisting torque of a body is T - D[9:12] - D[6:9] (:func:`body_powers`).
     Without the ledger D has no columns and the dissipative parts are skipped."""
     add4(A, i, A_F, r, o + U(G_F) * gs)
     add4(A, i, A_T, r, o + U(G_TI) * gs)
     if not has_ledger(D):
         return
     add4(D, d, 0, r, o + U(G_D0) * gs)
-    add4(D, d, 4, r, o + U(G_D1I) * gs)
+    add4(D, d, 4, r, o + U(G_D1) * gs)
     add4(D, d, 8, r, o + U(G_D2I) * gs)
 
 
@@ -201,7 +205,7 @@ def _add_j(A, D, j, d, r, o, gs):
     if not has_ledger(D):
         return
     sub4(D, d, 0, r, o + U(G_D0) * gs)
-    add4(D, d, 4, r, o + U(G_D1J) * gs)
+    sub4(D, d, 4, r, o + U(G_D1) * gs)
     add4(D, d, 8, r, o + U(G_D2J) * gs)
 
 
@@ -218,8 +222,7 @@ def _add_both(A, D, i, j, lo, r, o, gs):
     di = i - lo
     dj = j - lo
     add_sub4(D, di, dj, 0, r, o + U(G_D0) * gs)
-    add4(D, di, 4, r, o + U(G_D1I) * gs)
-    add4(D, dj, 4, r, o + U(G_D1J) * gs)
+    add_sub4(D, di, dj, 4, r, o + U(G_D1) * gs)
     add4(D, di, 8, r, o + U(G_D2I) * gs)
     add4(D, dj, 8, r, o + U(G_D2J) * gs)
 
@@ -314,7 +317,7 @@ def _kicked_powers(R, A, D, inv_m, inv_I, h, gz, i, d):
     w0 = R[i, ROW_W] + h * A[i, A_T] * ii
     w1 = R[i, ROW_W + 1] + h * A[i, A_T + 1] * ii
     w2 = R[i, ROW_W + 2] + h * A[i, A_T + 2] * ii
-    return body_powers(A, D, i, d, v0, v1, v2, w0, w1, w2)
+    return body_powers(A, D, i, d, v0, v1, v2, w0, w1, w2, S_STORQUE, S_ROLL)
 
 
 @njit(cache=True, inline="always")
@@ -465,6 +468,17 @@ def _large_shares(large, small, LR, hit, AL, DL):
 
 
 @njit(cache=True, inline="always")
+def _keep_parts(D, i, S, d):
+    """Row d of the force loop's sums S (columns S_DAMP ...) into body i's row of
+    D (columns D_DAMP ...: the sliding torque before the rolling torque)."""
+    for k in range(3):
+        D[i, D_DAMP + k] = S[d, S_DAMP + k]
+        D[i, D_SLIDE + k] = S[d, S_SLIDE + k]
+        D[i, D_STORQUE + k] = S[d, S_STORQUE + k]
+        D[i, D_ROLL + k] = S[d, S_ROLL + k]
+
+
+@njit(cache=True, inline="always")
 def _chunk_of(i, n, nacc):
     """The kick chunk (of nacc equal chunks of n bodies) that holds body i."""
     cc = i * nacc // n
@@ -502,8 +516,7 @@ def _large_powers_in_range(bodies, step, large, DL, lo, hi, keep, PL):
             PL[b, 0], PL[b, 1], PL[b, 2], PL[b, 3] = _kicked_powers(
                 R, A, DL, inv_m, inv_I, 0.5 * step.dt, step.gz, U(i), U(b))
             if keep:
-                for m in range(N_LEDGER):
-                    D[i, m] = DL[b, m]
+                _keep_parts(D, i, DL, U(b))
 
 
 @njit(cache=True, inline="always")
@@ -556,8 +569,7 @@ def _ranges(bodies, step, p, lists, large, LR, hit, XR, xhit, AL, DL, ws, keep, 
         if keep and nled > 0:
             for i in range(lo, hi):
                 if small[i]:
-                    for m in range(N_LEDGER):
-                        D[i, m] = Dr[i - lo, m]
+                    _keep_parts(D, i, Dr, U(i - lo))
         if second_kick.on:
             for cc in range(c * per, (c + 1) * per):
                 kick_chunk(bodies, step, second_kick, dmax, bad, cc, Dr, lo, acc)

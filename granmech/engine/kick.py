@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .bundles import A_F, A_T, SecondKick
+from .bundles import A_F, A_T, D_ROLL, D_STORQUE, SecondKick
 from .forces import compute_forces
 from .neighbors import minimum_image
 from .verlet import body_powers, drift_at, kick_chunk
@@ -108,7 +108,8 @@ def half_interval_powers(v, w, A, D, inv_m, inv_I, dt, gz, acc):
             a, b, e, g = body_powers(
                 A, D, i, i, v[i, 0] + q * A[i, A_F] * inv_m[i], v[i, 1] + q * A[i, A_F + 1] * inv_m[i],
                 v[i, 2] + q * A[i, A_F + 2] * inv_m[i] + g3, w[i, 0] + q * A[i, A_T] * inv_I[i],
-                w[i, 1] + q * A[i, A_T + 1] * inv_I[i], w[i, 2] + q * A[i, A_T + 2] * inv_I[i])
+                w[i, 1] + q * A[i, A_T + 1] * inv_I[i], w[i, 2] + q * A[i, A_T + 2] * inv_I[i],
+                D_STORQUE, D_ROLL)
             pn += a
             ps += b
             pr += e

@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .bundles import A_C, A_F, A_T, N_LEDGER, ROW_S, ROW_V, ROW_W
+from .bundles import A_C, A_F, A_T, N_LEDGER, ROW_S, ROW_V, ROW_W, S_ROLL, S_STORQUE
 from .neighbors import minimum_image
 
 #: the unsigned index type of the kick and the force loop: numba then leaves out
@@ -93,17 +93,21 @@ def has_ledger(D):
 
 
 @njit(cache=True, inline="always")
-def body_powers(A, D, i, d, v0, v1, v2, w0, w1, w2):
+def body_powers(A, D, i, d, v0, v1, v2, w0, w1, w2, st, rl):
     """Power [W] of body i's dissipative forces per channel at velocity v, spin w:
     (normal, sliding, rolling, twisting), each -D . (v or w) with D its
-    dissipative parts (row d of D, :func:`granmech.engine.forces._add_i`); the twisting torque is
-    T - (sliding + rolling torque), T its torque A[i, A_T:A_T+3]."""
+    dissipative parts in row d of D: the damping and the sliding force in
+    columns 0:3 and 3:6, the sliding torque from column st, the rolling torque
+    from column rl (:data:`~granmech.engine.bundles.D_STORQUE`, ``D_ROLL`` for
+    :attr:`granmech.engine.Simulation.D`, ``S_STORQUE``, ``S_ROLL`` for the
+    force loop's sums); the twisting torque is T - (sliding + rolling torque),
+    T its torque A[i, A_T:A_T+3]."""
     pn = -(D[d, 0] * v0 + D[d, 1] * v1 + D[d, 2] * v2)
     ps = -(D[d, 3] * v0 + D[d, 4] * v1 + D[d, 5] * v2
-           + D[d, 6] * w0 + D[d, 7] * w1 + D[d, 8] * w2)
-    pr = -(D[d, 9] * w0 + D[d, 10] * w1 + D[d, 11] * w2)
-    pt = -((A[i, A_T] - D[d, 6] - D[d, 9]) * w0 + (A[i, A_T + 1] - D[d, 7] - D[d, 10]) * w1
-           + (A[i, A_T + 2] - D[d, 8] - D[d, 11]) * w2)
+           + D[d, st] * w0 + D[d, st + 1] * w1 + D[d, st + 2] * w2)
+    pr = -(D[d, rl] * w0 + D[d, rl + 1] * w1 + D[d, rl + 2] * w2)
+    pt = -((A[i, A_T] - D[d, st] - D[d, rl]) * w0 + (A[i, A_T + 1] - D[d, st + 1] - D[d, rl + 1]) * w1
+           + (A[i, A_T + 2] - D[d, st + 2] - D[d, rl + 2]) * w2)
     return pn, ps, pr, pt
 
 
@@ -117,7 +121,7 @@ def kick_chunk(bodies, step, second_kick, dmax, bad, c, Dr, lo, acc):
     two: the same arithmetic).
 
     With the ledger (Dr has its N_LEDGER columns: the dissipative parts of
-    the bodies from lo on), the powers of the small bodies at the full-step
+    the bodies from lo on, in the force loop's order S_DAMP ...), the powers of the small bodies at the full-step
     velocities v_{n+1} the kick computes (:func:`body_powers`), summed in
     body order into acc[c] (zeros without the ledger).
 
@@ -165,7 +169,7 @@ def kick_chunk(bodies, step, second_kick, dmax, bad, c, Dr, lo, acc):
         w1 = R[i, ROW_W + 1] + dw1
         w2 = R[i, ROW_W + 2] + dw2
         if has_ledger(Dr) and small[i]:
-            a, b, e, q = body_powers(A, Dr, i, i - ulo, v0, v1, v2, w0, w1, w2)
+            a, b, e, q = body_powers(A, Dr, i, i - ulo, v0, v1, v2, w0, w1, w2, S_STORQUE, S_ROLL)
             pn += a
             ps += b
             pr += e
