@@ -19,5 +19,4 @@ from .simulation import (CHANNELS, FORCE_CHUNKS, LIST_LEAD, QUIET_SKIN_R, RANGE_
                          Simulation, SimulationError, force_ranges)
 
 __all__ = ["NeighborList", "Simulation", "SimulationError", "CHANNELS", "FORCE_CHUNKS", "RANGE_BODIES",
-           "force_ranges", "LIST_LEAD",
-           "QUIET_SKIN_R", "SKIN_R", "SORT_EVERY"]
+           "force_ranges", "LIST_LEAD", "QUIET_SKIN_R", "SKIN_R", "SORT_EVERY"]

@@ -121,9 +121,10 @@ def kick_chunk(bodies, step, second_kick, dmax, bad, c, Dr, lo, acc):
     two: the same arithmetic).
 
     With the ledger (Dr has its N_LEDGER columns: the dissipative parts of
-    the bodies from lo on, in the force loop's order S_DAMP ...), the powers of the small bodies at the full-step
-    velocities v_{n+1} the kick computes (:func:`body_powers`), summed in
-    body order into acc[c] (zeros without the ledger).
+    the bodies from lo on, in the force loop's order S_DAMP ...), the powers
+    of the small bodies at the full-step velocities v_{n+1} the kick computes
+    (:func:`body_powers`), summed in body order into acc[c] (zeros without
+    the ledger).
 
     Into the workspace's arrays (:data:`~granmech.engine.bundles.Workspace`;
     passed as arrays: stores into a bundle's array in a parallel loop can be
