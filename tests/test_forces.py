@@ -268,14 +268,15 @@ def test_kick_indexes_without_wraparound():
     from granmech.engine.bundles import N_LEDGER, SecondKick
 
     @numba.njit(error_model="numpy")
-    def kick_one(bodies, step, second_kick, dmax, bad, c, Dr, lo, acc):
-        verlet.kick_chunk(bodies, step, second_kick, dmax, bad, c, Dr, lo, acc)
+    def kick_one(bodies, step, second_kick, dmax, bad, c, Ar, Dr, lo, acc):
+        verlet.kick_chunk(bodies, step, second_kick, dmax, bad, c, Ar, Dr, lo, acc)
 
     sim = Simulation(_packing(5), MAT, dt=1e-10)
     bodies, step, _ = sim.bundles()
     nl, ws = sim.nlist, sim.workspace
     kick_one(bodies, step._replace(dt=0.0, gz=0.0), SecondKick(True, True, nl.x_ref, nl.lim2),
-             ws.dmax.copy(), ws.bad.copy(), 0, np.zeros((len(bodies.rows), N_LEDGER)), 0, ws.acc.copy())
+             ws.dmax.copy(), ws.bad.copy(), 0, bodies.A, np.zeros((len(bodies.rows), N_LEDGER)), 0,
+             ws.acc.copy())
     ir = "\n".join(kick_one.inspect_llvm().values())
     negative_tests = len(re.findall(r"icmp slt i64 %[\w.$\"]+, 0\b", ir))
     assert negative_tests < 8, f"{negative_tests} negative-index tests in the kick"
@@ -307,7 +308,9 @@ def test_force_ranges_kick_as_the_kick_pass_does():
     maxima and non-finite flags as the forces first and then the kick pass over
     all chunks, bit for bit, with and without the next step's drift (every
     output array is first set to a value no step gives, so a store that did
-    not happen shows)."""
+    not happen shows).  As in the stepping loop, a force evaluation followed
+    by the next step's drift keeps neither the forces nor the dissipative
+    parts (the ranges sum them in scratch rows): A and D are then unchanged."""
     from granmech.engine.bundles import SecondKick
     from granmech.engine.forces import compute_forces
     from granmech.engine.kick import kick
@@ -327,12 +330,16 @@ def test_force_ranges_kick_as_the_kick_pass_does():
             ws.dmax[...] = 7.0
             ws.bad[...] = 7
             plan = SecondKick(True, then_drift, nl.x_ref, nl.lim2)
-            compute_forces(bodies, step, sim.params, lists, large, ws, not then_drift,
-                           plan if in_ranges else plan._replace(on=False))
-            if not in_ranges:
+            if in_ranges:       # as the stepping loop calls it
+                compute_forces(bodies, step, sim.params, lists, large, ws, not then_drift, plan)
+            else:               # the forces kept, then the kick pass reads them
+                compute_forces(bodies, step, sim.params, lists, large, ws, True, plan._replace(on=False))
                 kick(bodies, step, plan, ws)
             got.append([a.copy() for a in outputs])
         assert np.all(got[0][5] == 0) and np.all(got[0][4][:, 0] < 7.0)
         assert not np.array_equal(got[0][0], start[0]) and not np.array_equal(got[1][0], start[0])
         for name, a, b in zip(("rows", "A", "D", "acc", "dmax", "bad"), *got):
-            assert np.array_equal(a, b), name
+            if then_drift and name in ("A", "D"):
+                assert np.array_equal(a, start[1 if name == "A" else 2]), name
+            else:
+                assert np.array_equal(a, b), name

@@ -212,15 +212,15 @@ def _add_j(A, D, j, d, r, o, gs):
 @njit(cache=True, inline="always")
 def _add_both(A, D, i, j, lo, r, o, gs):
     """Add both shares of a pair's results (as :func:`_add_i` to i and
-    :func:`_add_j` to j, D holding the bodies from lo on), the groups that
-    both take read once."""
-    add_sub4(A, i, j, A_F, r, o + U(G_F) * gs)
-    add4(A, i, A_T, r, o + U(G_TI) * gs)
-    add4(A, j, A_T, r, o + U(G_TJ) * gs)
-    if not has_ledger(D):
-        return
+    :func:`_add_j` to j, A and D holding the bodies from lo on), the groups
+    that both take read once."""
     di = i - lo
     dj = j - lo
+    add_sub4(A, di, dj, A_F, r, o + U(G_F) * gs)
+    add4(A, di, A_T, r, o + U(G_TI) * gs)
+    add4(A, dj, A_T, r, o + U(G_TJ) * gs)
+    if not has_ledger(D):
+        return
     add_sub4(D, di, dj, 0, r, o + U(G_D0) * gs)
     add_sub4(D, di, dj, 4, r, o + U(G_D1) * gs)
     add4(D, di, 8, r, o + U(G_D2I) * gs)
@@ -230,7 +230,7 @@ def _add_both(A, D, i, j, lo, r, o, gs):
 @njit(cache=True, inline="always")
 def _flush(buf, bi, bj, nb, p, A, D, lo):
     """Evaluate the block and add its first nb pairs (bi[k], bj[k]) to both
-    bodies (D: the dissipative parts of the bodies from lo on)."""
+    bodies (A, D: the rows of the bodies from lo on)."""
     _pair_block(buf, p)
     for k in range(nb):
         _add_both(A, D, U(bi[k]), U(bj[k]), lo, buf, _res_at(k), UGROUP)
@@ -250,10 +250,11 @@ def _prefetch_inputs(R, j):
 
 
 @njit(cache=True, inline="always")
-def _prefetch_body(R, A, j):
-    """Hint the rows of body j that a pair reads (R) and adds into (A)."""
+def _prefetch_body(R, A, j, lo):
+    """Hint the rows of body j that a pair reads (R) and adds into (A, from
+    body lo on)."""
     _prefetch_inputs(R, j)
-    prefetch_row(A, j)
+    prefetch_row(A, j - lo)
 
 
 @njit(cache=True, inline="always")
@@ -283,22 +284,16 @@ def _pairs_in_blocks(R, pi, pj, k0, k1, lx, ly, p, A, D, lo, buf, bi, bj):
     end = U(k1)
     for k in range(U(k0), end):
         if k + UAHEAD < end:
-            _prefetch_body(R, A, pj[k + UAHEAD])
+            _prefetch_body(R, A, U(pj[k + UAHEAD]), lo)
         nb = _push(buf, bi, bj, nb, R, U(pi[k]), U(pj[k]), lx, ly, p, A, D, lo)
     if nb > U0:
         _flush(buf, bi, bj, nb, p, A, D, lo)
 
 
 @njit(cache=True, inline="always")
-def _zero_body(A, i):
-    """Body i's row of the accumulator A set to zero."""
-    for m in range(N_ACC):   # a literal count: the stores are unrolled
-        A[i, m] = 0.0
-
-
-@njit(cache=True, inline="always")
-def _kicked_powers(R, A, D, inv_m, inv_I, h, gz, i, d):
-    """The powers of :func:`body_powers` at body i's velocities after the
+def _kicked_powers(R, A, D, inv_m, inv_I, h, gz, i, a, d):
+    """The powers of :func:`body_powers` at body i's velocities (its forces in
+    row a of A, its dissipative parts in row d of D) after the
     half kick v + h F/m (+ h g for a free body), w + h T/I: those of the
     full step, v_{n+1} (the arithmetic of :func:`granmech.engine.verlet.kick_chunk`,
     term for term).
@@ -311,19 +306,19 @@ def _kicked_powers(R, A, D, inv_m, inv_I, h, gz, i, d):
     im = inv_m[i]
     ii = inv_I[i]
     g = h * gz if im > 0.0 else 0.0
-    v0 = R[i, ROW_V] + h * A[i, A_F] * im
-    v1 = R[i, ROW_V + 1] + h * A[i, A_F + 1] * im
-    v2 = R[i, ROW_V + 2] + h * A[i, A_F + 2] * im + g
-    w0 = R[i, ROW_W] + h * A[i, A_T] * ii
-    w1 = R[i, ROW_W + 1] + h * A[i, A_T + 1] * ii
-    w2 = R[i, ROW_W + 2] + h * A[i, A_T + 2] * ii
-    return body_powers(A, D, i, d, v0, v1, v2, w0, w1, w2, S_STORQUE, S_ROLL)
+    v0 = R[i, ROW_V] + h * A[a, A_F] * im
+    v1 = R[i, ROW_V + 1] + h * A[a, A_F + 1] * im
+    v2 = R[i, ROW_V + 2] + h * A[a, A_F + 2] * im + g
+    w0 = R[i, ROW_W] + h * A[a, A_T] * ii
+    w1 = R[i, ROW_W + 1] + h * A[a, A_T + 1] * ii
+    w2 = R[i, ROW_W + 2] + h * A[a, A_T + 2] * ii
+    return body_powers(A, D, a, d, v0, v1, v2, w0, w1, w2, S_STORQUE, S_ROLL)
 
 
 @njit(cache=True, inline="always")
 def _range_powers(R, A, D, inv_m, inv_I, small, h, gz, lo, c, nranges, acc):
     """Book the powers [W] of the small bodies of range c (bodies lo ..., their
-    dissipative parts in D from row 0) into the rows of acc (the kick pass's
+    forces and dissipative parts in A and D from row 0) into the rows of acc (the kick pass's
     chunks: acc.shape[0] is a multiple of nranges, so that range c holds
     whole chunks), one sum per chunk and channel in body order.  Without the
     ledger the rows are set to zero."""
@@ -338,7 +333,7 @@ def _range_powers(R, A, D, inv_m, inv_I, small, h, gz, lo, c, nranges, acc):
         if has_ledger(D):
             for i in range(U(cc * n // nacc), U((cc + 1) * n // nacc)):
                 if small[i]:
-                    a, b, e, q = _kicked_powers(R, A, D, inv_m, inv_I, h, gz, i, i - U(lo))
+                    a, b, e, q = _kicked_powers(R, A, D, inv_m, inv_I, h, gz, i, i - U(lo), i - U(lo))
                     pn += a
                     ps += b
                     pr += e
@@ -414,31 +409,32 @@ def _cross_results(R, lists, lx, ly, p, XR, xhit):
 def _cross_shares(A, D, lists, XR, xhit, c, lo):
     """Add range c's shares of its cross-range pairs that overlap, from their
     results in XR: i's share of the pairs listed in its rows, then j's share
-    of the pairs whose j it holds, each in list order (D: the dissipative
-    parts of the bodies from lo on)."""
+    of the pairs whose j it holds, each in list order (A, D: the rows of the
+    bodies from lo on)."""
     ci, cj, by_j = lists.cross_i, lists.cross_j, lists.cross_by_j
     istart, jstart = lists.cross_i_start, lists.cross_j_start
     for q in range(U(istart[c]), U(istart[c + 1])):
         if xhit[q]:
             i = U(ci[q])
-            _add_i(A, D, i, i - lo, XR, q * U(NREC), U(4))
+            _add_i(A, D, i - lo, i - lo, XR, q * U(NREC), U(4))
     for q in range(U(jstart[c]), U(jstart[c + 1])):
         k = U(by_j[q])
         if xhit[k]:
             j = U(cj[k])
-            _add_j(A, D, j, j - lo, XR, k * U(NREC), U(4))
+            _add_j(A, D, j - lo, j - lo, XR, k * U(NREC), U(4))
 
 
 @njit(cache=True, inline="always")
 def _large_partners_in_range(A, D, large, small, LR, hit, lo, hi):
     """Add the small partners' shares of the large pairs to the bodies lo <= j < hi
     (in list order, after their small-small pairs: the order of the sums is
-    that of a serial loop over the large bodies' lists)."""
+    that of a serial loop over the large bodies' lists; A, D: the rows of the
+    bodies from lo on)."""
     index = large.index
     for q in range(U0, U(index.shape[0])):
         j = U(index[q])
         if hit[q] and j >= U(lo) and j < U(hi) and small[j]:
-            _add_j(A, D, j, j - U(lo), LR, q * U(NREC), U(4))
+            _add_j(A, D, j - U(lo), j - U(lo), LR, q * U(NREC), U(4))
 
 
 @njit(cache=True, inline="always")
@@ -491,22 +487,22 @@ def _chunk_of(i, n, nacc):
 
 @njit(cache=True, inline="always")
 def _large_rows_in_range(A, large, AL, lo, hi):
-    """The large bodies lo <= i < hi: their sums AL into their rows of A (after
-    the range has zeroed them)."""
+    """The large bodies lo <= i < hi: their sums AL into their rows of A (the
+    rows of the bodies from lo on)."""
     ids = large.ids
     for b in range(ids.shape[0]):
         i = ids[b]
         if lo <= i < hi:
             for m in range(N_ACC):
-                A[i, m] = AL[b, m]
+                A[i - lo, m] = AL[b, m]
 
 
 @njit(cache=True, inline="always")
-def _large_powers_in_range(bodies, step, large, DL, lo, hi, keep, PL):
+def _large_powers_in_range(bodies, step, large, Ar, DL, lo, hi, keep, PL):
     """The large bodies lo <= i < hi, with the ledger: their powers at v_{n+1}
-    into row b of PL (before the range's kick), and with ``keep`` their
-    dissipative parts into bodies.D."""
-    R, A, D, inv_m, inv_I = bodies.rows, bodies.A, bodies.D, bodies.inv_m, bodies.inv_I
+    (their forces in Ar, the range's rows from lo on) into row b of PL (before
+    the range's kick), and with ``keep`` their dissipative parts into bodies.D."""
+    R, D, inv_m, inv_I = bodies.rows, bodies.D, bodies.inv_m, bodies.inv_I
     ids = large.ids
     if not has_ledger(D):
         return
@@ -514,7 +510,7 @@ def _large_powers_in_range(bodies, step, large, DL, lo, hi, keep, PL):
         i = ids[b]
         if lo <= i < hi:
             PL[b, 0], PL[b, 1], PL[b, 2], PL[b, 3] = _kicked_powers(
-                R, A, DL, inv_m, inv_I, 0.5 * step.dt, step.gz, U(i), U(b))
+                R, Ar, DL, inv_m, inv_I, 0.5 * step.dt, step.gz, U(i), U(i - lo), U(b))
             if keep:
                 _keep_parts(D, i, DL, U(b))
 
@@ -535,7 +531,8 @@ def _book_large_powers(large, PL, lo, hi, n, acc):
 @njit(cache=True, parallel=True, error_model="numpy")
 def _ranges(bodies, step, p, lists, large, LR, hit, XR, xhit, AL, DL, ws, keep, second_kick):
     """The parallel region of :func:`compute_forces`: each range's forces,
-    powers and (with ``keep``) dissipative parts; with ``second_kick.on``
+    powers and (with ``keep``, written out) forces and dissipative parts;
+    with ``second_kick.on``
     the second half kick of its chunks, which books the small bodies' powers
     (:func:`granmech.engine.verlet.kick_chunk`), else the powers alone
     (:func:`_range_powers`)."""
@@ -552,36 +549,38 @@ def _ranges(bodies, step, p, lists, large, LR, hit, XR, xhit, AL, DL, ws, keep, 
     for c in prange(nchunks):
         lo = c * n // nchunks
         hi = (c + 1) * n // nchunks
-        for i in range(U(lo), U(hi)):
-            _zero_body(A, i)
-        _large_rows_in_range(A, large, AL, lo, hi)
+        Ar = np.zeros((hi - lo, N_ACC))
+        _large_rows_in_range(Ar, large, AL, lo, hi)
         Dr = np.zeros((hi - lo, nled))
         ulo = U(lo)
         buf = np.zeros(NROW * BLK)
         bi = np.empty(BLK, np.uint32)
         bj = np.empty(BLK, np.uint32)
         _pairs_in_blocks(R, own_i, own_j, own_start[c], own_start[c + 1],
-                         lx, ly, p, A, Dr, ulo, buf, bi, bj)
-        _cross_shares(A, Dr, lists, XR, xhit, c, ulo)
-        _large_partners_in_range(A, Dr, large, small, LR, hit, lo, hi)
+                         lx, ly, p, Ar, Dr, ulo, buf, bi, bj)
+        _cross_shares(Ar, Dr, lists, XR, xhit, c, ulo)
+        _large_partners_in_range(Ar, Dr, large, small, LR, hit, lo, hi)
         PL = np.zeros((nl, 4))
-        _large_powers_in_range(bodies, step, large, DL, lo, hi, keep, PL)
-        if keep and nled > 0:
+        _large_powers_in_range(bodies, step, large, Ar, DL, lo, hi, keep, PL)
+        if keep:
             for i in range(lo, hi):
-                if small[i]:
+                for m in range(N_ACC):
+                    A[i, m] = Ar[i - lo, m]
+                if nled > 0 and small[i]:
                     _keep_parts(D, i, Dr, U(i - lo))
         if second_kick.on:
             for cc in range(c * per, (c + 1) * per):
-                kick_chunk(bodies, step, second_kick, dmax, bad, cc, Dr, lo, acc)
+                kick_chunk(bodies, step, second_kick, dmax, bad, cc, Ar, Dr, lo, acc)
         else:
-            _range_powers(R, A, Dr, inv_m, inv_I, small, h, gz, lo, c, nchunks, acc)
+            _range_powers(R, Ar, Dr, inv_m, inv_I, small, h, gz, lo, c, nchunks, acc)
         _book_large_powers(large, PL, lo, hi, n, acc)
 
 
 @njit(cache=True, error_model="numpy")
 def compute_forces(bodies, step, p, lists, large, ws, keep, second_kick):
-    """Forces, torques [N, N m] and contact counts of all pairs into the
-    accumulator ``bodies.A`` (a :data:`~granmech.engine.bundles.Bodies`; the
+    """Forces, torques [N, N m] and contact counts of all pairs, summed by each
+    body range in accumulator rows of its own and with ``keep`` written to
+    ``bodies.A`` (a :data:`~granmech.engine.bundles.Bodies`; the
     pairs' inputs are read from ``bodies.rows``, see :func:`_gather`), for the
     step's box periods (0 for an open direction: the separation is then the
     plain difference, see :func:`granmech.engine.neighbors.minimum_image`)
@@ -602,8 +601,7 @@ def compute_forces(bodies, step, p, lists, large, ws, keep, second_kick):
     First, serially, every pair of a large body is evaluated and the large
     bodies' shares are summed.  Then, in parallel, every pair across two
     ranges is evaluated once.  Last, one parallel region over the body
-    ranges: each range zeroes its bodies' rows of A (here rather than in the
-    kick after their last use: the kick then only reads them), adds the
+    ranges: each range adds the
     pairs inside it to both bodies, then i's share of the cross-range pairs
     listed in its rows, then j's share of the cross-range pairs whose j it
     holds (in list order), then its bodies' shares of the large pairs, and

@@ -83,7 +83,7 @@ def kick(bodies, step, second_kick, ws):
     nothing = np.zeros((0, 0))
     dropped = np.empty_like(ws.acc)
     for c in prange(bad.shape[0]):
-        kick_chunk(bodies, step, second_kick, dmax, bad, c, nothing, 0, dropped)
+        kick_chunk(bodies, step, second_kick, dmax, bad, c, bodies.A, nothing, 0, dropped)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")

@@ -148,9 +148,10 @@ class Simulation:
                                   lead=LIST_LEAD)
         self.work = np.zeros(N_CHANNELS)
         self.ledger = bool(ledger)
-        #: what the force loop adds into, one row per body (columns: A_F ... in
-        #: :mod:`granmech.engine.forces`); F, T and C are views of it: forces [N],
-        #: torques [N m] and contact counts at the last force evaluation
+        #: one row per body (columns: A_F ... in :mod:`granmech.engine.bundles`)
+        #: of the forces [N], torques [N m] and contact counts of the last force
+        #: evaluation of a run (the force ranges sum each step's in rows of their
+        #: own and write them here at the end of a call); F, T and C are views of it
         self.A = np.zeros((state.n, N_ACC))
         #: with the ledger, the 12 dissipative parts of every body at the last
         #: force evaluation of a run ((N, 0) without)

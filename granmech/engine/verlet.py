@@ -75,12 +75,12 @@ def drift_at(x, dt, v0, v1, v2, lx, ly, image, x_ref, small, i):
 
 
 @njit(cache=True, inline="always")
-def _inertia_shares(R, A, inv_m, inv_I, i):
+def _inertia_shares(R, A, inv_m, inv_I, i, a):
     """Body i's inertia shares Z/m [1/kg], Z/I [1/(kg m^2)] from its contact
-    count Z = A[i, A_C] (at least 1) into its row of R (the columns ROW_S + 1,
+    count Z = A[a, A_C] (at least 1) into its row of R (the columns ROW_S + 1,
     ROW_S + 2), for the friction update of the next force evaluation
     (:func:`granmech.contact.friction_factor`)."""
-    c = A[i, A_C]
+    c = A[a, A_C]
     z = c if c > 1.0 else 1.0
     R[i, ROW_S + 1] = z * inv_m[i]
     R[i, ROW_S + 2] = z * inv_I[i]
@@ -93,7 +93,7 @@ def has_ledger(D):
 
 
 @njit(cache=True, inline="always")
-def body_powers(A, D, i, d, v0, v1, v2, w0, w1, w2, st, rl):
+def body_powers(A, D, a, d, v0, v1, v2, w0, w1, w2, st, rl):
     """Power [W] of body i's dissipative forces per channel at velocity v, spin w:
     (normal, sliding, rolling, twisting), each -D . (v or w) with D its
     dissipative parts in row d of D: the damping and the sliding force in
@@ -101,20 +101,21 @@ def body_powers(A, D, i, d, v0, v1, v2, w0, w1, w2, st, rl):
     from column rl (:data:`~granmech.engine.bundles.D_STORQUE`, ``D_ROLL`` for
     :attr:`granmech.engine.Simulation.D`, ``S_STORQUE``, ``S_ROLL`` for the
     force loop's sums); the twisting torque is T - (sliding + rolling torque),
-    T its torque A[i, A_T:A_T+3]."""
+    T the body's torque A[a, A_T:A_T+3]."""
     pn = -(D[d, 0] * v0 + D[d, 1] * v1 + D[d, 2] * v2)
     ps = -(D[d, 3] * v0 + D[d, 4] * v1 + D[d, 5] * v2
            + D[d, st] * w0 + D[d, st + 1] * w1 + D[d, st + 2] * w2)
     pr = -(D[d, rl] * w0 + D[d, rl + 1] * w1 + D[d, rl + 2] * w2)
-    pt = -((A[i, A_T] - D[d, st] - D[d, rl]) * w0 + (A[i, A_T + 1] - D[d, st + 1] - D[d, rl + 1]) * w1
-           + (A[i, A_T + 2] - D[d, st + 2] - D[d, rl + 2]) * w2)
+    pt = -((A[a, A_T] - D[d, st] - D[d, rl]) * w0 + (A[a, A_T + 1] - D[d, st + 1] - D[d, rl + 1]) * w1
+           + (A[a, A_T + 2] - D[d, st + 2] - D[d, rl + 2]) * w2)
     return pn, ps, pr, pt
 
 
 @njit(cache=True, inline="always")
-def kick_chunk(bodies, step, second_kick, dmax, bad, c, Dr, lo, acc):
+def kick_chunk(bodies, step, second_kick, dmax, bad, c, Ar, Dr, lo, acc):
     """Second half kick of the bodies of chunk c (of ``bad.shape[0]`` equal
-    chunks) with the forces and torques in ``bodies.A``; their inertia shares
+    chunks) with the forces and torques in Ar (the accumulator rows of the
+    bodies from lo on: ``bodies.A`` with lo = 0, or a force range's own); their inertia shares
     S of the next force evaluation from the contact counts
     (:func:`_inertia_shares`); with ``second_kick.then_drift`` also the next
     step's first half kick and drift (one pass over the bodies instead of
@@ -134,7 +135,7 @@ def kick_chunk(bodies, step, second_kick, dmax, bad, c, Dr, lo, acc):
     [m^2] of a small body since the list build (``second_kick.x_ref``) and the
     largest d^2 - lim2 (> 0 when a body moved beyond its half skin,
     ``second_kick.lim2`` [m^2])."""
-    A, inv_m, inv_I, small, image, R = bodies.A, bodies.inv_m, bodies.inv_I, bodies.small, bodies.image, bodies.rows
+    A, inv_m, inv_I, small, image, R = Ar, bodies.inv_m, bodies.inv_I, bodies.small, bodies.image, bodies.rows
     dt, gz, lx, ly = step.dt, step.gz, step.lx, step.ly
     then_drift, x_ref, lim2 = second_kick.then_drift, second_kick.x_ref, second_kick.lim2
     n = R.shape[0]
@@ -155,14 +156,15 @@ def kick_chunk(bodies, step, second_kick, dmax, bad, c, Dr, lo, acc):
         # R, A, ... do not overlap and would reload them after each store
         im = inv_m[i]
         ii = inv_I[i]
-        _inertia_shares(R, A, inv_m, inv_I, i)
+        a = i - ulo
+        _inertia_shares(R, A, inv_m, inv_I, i, a)
         g = h * gz if im > 0.0 else 0.0
-        dv0 = h * A[i, A_F] * im
-        dv1 = h * A[i, A_F + 1] * im
-        dv2 = h * A[i, A_F + 2] * im
-        dw0 = h * A[i, A_T] * ii
-        dw1 = h * A[i, A_T + 1] * ii
-        dw2 = h * A[i, A_T + 2] * ii
+        dv0 = h * A[a, A_F] * im
+        dv1 = h * A[a, A_F + 1] * im
+        dv2 = h * A[a, A_F + 2] * im
+        dw0 = h * A[a, A_T] * ii
+        dw1 = h * A[a, A_T + 1] * ii
+        dw2 = h * A[a, A_T + 2] * ii
         v0 = R[i, ROW_V] + dv0
         v1 = R[i, ROW_V + 1] + dv1
         v2 = R[i, ROW_V + 2] + dv2 + g
@@ -170,11 +172,11 @@ def kick_chunk(bodies, step, second_kick, dmax, bad, c, Dr, lo, acc):
         w1 = R[i, ROW_W + 1] + dw1
         w2 = R[i, ROW_W + 2] + dw2
         if has_ledger(Dr) and small[i]:
-            a, b, e, q = body_powers(A, Dr, i, i - ulo, v0, v1, v2, w0, w1, w2, S_STORQUE, S_ROLL)
-            pn += a
-            ps += b
-            pr += e
-            pt += q
+            qn, qs, qr, qt = body_powers(A, Dr, a, a, v0, v1, v2, w0, w1, w2, S_STORQUE, S_ROLL)
+            pn += qn
+            ps += qs
+            pr += qr
+            pt += qt
         # non-finite values propagate through the sum (checked per chunk)
         fin += v0 + v1 + v2 + w0 + w1 + w2
         if then_drift:          # the next step's first half kick: the same forces
