@@ -29,8 +29,8 @@ D_DAMP, D_SLIDE, D_STORQUE, D_ROLL = 0, 3, 6, 9
 S_DAMP, S_SLIDE, S_ROLL, S_STORQUE = 0, 3, 6, 9
 
 #: every per-body array of a step (SI): positions, velocities, angular velocities,
-#: the accumulator A of the force loop (per body: force, torque, contact count;
-#: columns A_F, A_T, A_C above), radius and inertia shares
+#: the accumulator A (per body: force, torque, contact count of the last force
+#: evaluation of a run; columns A_F, A_T, A_C above), radius and inertia shares
 #: (N, 3), inverse masses and inertias (0 for a held body), the small-body mask,
 #: the periodic images, the bodies' rows, of which x, v, w and S are views (the
 #: force loop and the kick pass read the rows), and D, the 12 dissipative parts

@@ -318,9 +318,9 @@ def _kicked_powers(R, A, D, inv_m, inv_I, h, gz, i, a, d):
 @njit(cache=True, inline="always")
 def _range_powers(R, A, D, inv_m, inv_I, small, h, gz, lo, c, nranges, acc):
     """Book the powers [W] of the small bodies of range c (bodies lo ..., their
-    forces and dissipative parts in A and D from row 0) into the rows of acc (the kick pass's
-    chunks: acc.shape[0] is a multiple of nranges, so that range c holds
-    whole chunks), one sum per chunk and channel in body order.  Without the
+    forces and dissipative parts in A and D from row 0) into the rows of acc
+    (the kick pass's chunks: acc.shape[0] is a multiple of nranges, so that
+    range c holds whole chunks), one sum per chunk and channel in body order.  Without the
     ledger the rows are set to zero."""
     n = R.shape[0]
     nacc = acc.shape[0]
@@ -530,10 +530,10 @@ def _book_large_powers(large, PL, lo, hi, n, acc):
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def _ranges(bodies, step, p, lists, large, LR, hit, XR, xhit, AL, DL, ws, keep, second_kick):
-    """The parallel region of :func:`compute_forces`: each range's forces,
-    powers and (with ``keep``, written out) forces and dissipative parts;
-    with ``second_kick.on``
-    the second half kick of its chunks, which books the small bodies' powers
+    """The parallel region of :func:`compute_forces`: each range's forces and
+    powers (with ``keep`` its forces and dissipative parts written to
+    ``bodies.A`` and ``bodies.D``); with ``second_kick.on`` the second half
+    kick of its chunks, which books the small bodies' powers
     (:func:`granmech.engine.verlet.kick_chunk`), else the powers alone
     (:func:`_range_powers`)."""
     R, A, D = bodies.rows, bodies.A, bodies.D
@@ -563,9 +563,8 @@ def _ranges(bodies, step, p, lists, large, LR, hit, XR, xhit, AL, DL, ws, keep, 
         PL = np.zeros((nl, 4))
         _large_powers_in_range(bodies, step, large, Ar, DL, lo, hi, keep, PL)
         if keep:
+            A[lo:hi] = Ar
             for i in range(lo, hi):
-                for m in range(N_ACC):
-                    A[i, m] = Ar[i - lo, m]
                 if nled > 0 and small[i]:
                     _keep_parts(D, i, Dr, U(i - lo))
         if second_kick.on:
